@@ -1,0 +1,110 @@
+"""Trajectory sets: states with success labels, the `.npz` trajectory file of DESIGN.md."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from modeground.errors import InputError
+from modeground.io import atomic_path
+
+
+@dataclass
+class TrajectorySet:
+    """``states: (N, T, D) float32``, ``success: (N,) bool``, ``lengths: (N,) int64``
+    (valid steps per trajectory; steps past a length are padding), ``feature_names: (D,)``."""
+
+    states: np.ndarray
+    success: np.ndarray
+    lengths: np.ndarray | None = None
+    feature_names: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.lengths is None:
+            self.lengths = np.full(len(self.states), self.states.shape[1], dtype=np.int64)
+        if not self.feature_names:
+            self.feature_names = tuple(f"x{d}" for d in range(self.states.shape[2]))
+
+    def __len__(self) -> int:
+        return len(self.states)
+
+    @property
+    def mask(self) -> np.ndarray:
+        """``(N, T) bool``: True on valid steps."""
+        return np.arange(self.states.shape[1])[None, :] < self.lengths[:, None]
+
+    def subset(self, index) -> TrajectorySet:
+        return TrajectorySet(self.states[index], self.success[index], self.lengths[index], self.feature_names)
+
+    def save(self, path: str | Path) -> None:
+        with atomic_path(path) as tmp:
+            with open(tmp, "wb") as f:
+                np.savez_compressed(
+                    f,
+                    states=self.states.astype(np.float32),
+                    success=self.success.astype(bool),
+                    lengths=self.lengths.astype(np.int64),
+                    feature_names=np.array(self.feature_names),
+                )
+
+    @classmethod
+    def load(cls, path: str | Path, require_both_labels: bool = False) -> TrajectorySet:
+        """Reads and validates a trajectory file; every problem is one clear sentence."""
+        path = Path(path)
+        src = str(path)
+        if not path.is_file():
+            raise InputError("file not found", src)
+        try:
+            archive = np.load(path, allow_pickle=False)
+            arrays = {k: archive[k] for k in archive.files}
+        except Exception as err:  # numpy raises many types for a corrupt archive
+            raise InputError(f"not a readable .npz trajectory file ({type(err).__name__})", src) from None
+        return cls.from_arrays(arrays, src, require_both_labels)
+
+    @classmethod
+    def from_arrays(cls, arrays: dict, src: str, require_both_labels: bool = False) -> TrajectorySet:
+        for key in ("states", "success"):
+            if key not in arrays:
+                raise InputError(f"missing array {key!r}; a trajectory file needs 'states' (N, T, D) and 'success' (N,)", src)
+        states, success = arrays["states"], arrays["success"]
+        if states.ndim != 3 or not np.issubdtype(states.dtype, np.number):
+            raise InputError(f"field 'states' has shape {states.shape}; expected a numeric (N, T, D) array", src)
+        n, t, _ = states.shape
+        if n == 0 or t < 2:
+            raise InputError(f"field 'states' has shape {states.shape}; expected N >= 1 trajectories of T >= 2 steps", src)
+        if success.shape != (n,):
+            raise InputError(f"field 'success' has shape {success.shape}; expected ({n},) to match 'states'", src)
+        if success.dtype != bool and not np.isin(success, [0, 1]).all():
+            raise InputError("field 'success' must hold booleans (or 0/1)", src)
+        lengths = arrays.get("lengths")
+        if lengths is not None:
+            if lengths.shape != (n,) or not np.issubdtype(lengths.dtype, np.integer):
+                raise InputError(f"field 'lengths' has shape {lengths.shape}; expected ({n},) integers", src)
+            if (lengths < 2).any() or (lengths > t).any():
+                raise InputError(f"field 'lengths' must lie in 2..{t}", src)
+        valid = np.arange(t)[None, :] < (lengths if lengths is not None else np.full(n, t))[:, None]
+        if not np.isfinite(states[valid]).all():
+            bad = int(np.argwhere(~np.isfinite(states) & valid[..., None])[0, 0])
+            raise InputError(f"field 'states' holds NaN or inf (first in trajectory {bad})", src)
+        success = success.astype(bool)
+        if require_both_labels and (success.all() or not success.any()):
+            label = "successful" if success.all() else "failing"
+            raise InputError(f"field 'success' marks every trajectory {label}; training needs both successes and failures", src)
+        names = arrays.get("feature_names")
+        names = tuple(str(x) for x in names) if names is not None else ()
+        if names and len(names) != states.shape[2]:
+            raise InputError(f"field 'feature_names' has {len(names)} names for D = {states.shape[2]} features", src)
+        return cls(states.astype(np.float32), success,
+                   None if lengths is None else lengths.astype(np.int64), names)
+
+    @staticmethod
+    def concatenate(sets: list[TrajectorySet]) -> TrajectorySet:
+        """Joins sets of equal T and D."""
+        return TrajectorySet(
+            np.concatenate([s.states for s in sets]),
+            np.concatenate([s.success for s in sets]),
+            np.concatenate([s.lengths for s in sets]),
+            sets[0].feature_names,
+        )

@@ -1,0 +1,46 @@
+"""How well a grounding matches the truth: grid overlap, mIoU, label accuracy, segmentation."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def mode_overlap(predicted: np.ndarray, true: np.ndarray) -> float:
+    """Fraction of grid points whose predicted mode equals the true one. ``(M,)`` int each."""
+    return float((predicted == true).mean())
+
+
+def mode_miou(predicted: np.ndarray, true: np.ndarray, num_modes: int) -> float:
+    """Mean intersection-over-union over the polygon modes 1..K-1 (free space excluded,
+    since predicting it everywhere already scores a high overlap)."""
+    ious = []
+    for k in range(1, num_modes):
+        p, t = predicted == k, true == k
+        union = (p | t).sum()
+        ious.append((p & t).sum() / union if union else 1.0)
+    return float(np.mean(ious))
+
+
+def predicted_success(modes: np.ndarray, feasibility: np.ndarray, lengths: np.ndarray | None = None) -> np.ndarray:
+    """``modes: (N, T) int`` -> ``(N,) bool``: starts in mode 0, ends in mode K-1 and uses
+    only transitions that ``feasibility: (K, K)`` marks 0."""
+    n, t = modes.shape
+    lengths = np.full(n, t) if lengths is None else np.asarray(lengths)
+    feasible = feasibility[modes[:, :-1], modes[:, 1:]] == 0
+    valid = np.arange(t - 1)[None, :] < (lengths - 1)[:, None]
+    last = modes[np.arange(n), lengths - 1]
+    return (modes[:, 0] == 0) & (last == feasibility.shape[0] - 1) & (feasible | ~valid).all(axis=1)
+
+
+def label_accuracy(modes: np.ndarray, success: np.ndarray, feasibility: np.ndarray,
+                   lengths: np.ndarray | None = None) -> float:
+    """Agreement of the predicted-mode success rule with the oracle labels ``success: (N,)``."""
+    return float((predicted_success(modes, feasibility, lengths) == success).mean())
+
+
+def segment_boundaries(modes: np.ndarray) -> list[tuple[int, int, int]]:
+    """``modes: (T,) int`` -> runs ``(mode, start, stop)`` of constant mode, stop exclusive."""
+    change = np.flatnonzero(np.diff(modes)) + 1
+    starts = np.concatenate([[0], change])
+    stops = np.concatenate([change, [len(modes)]])
+    return [(int(modes[a]), int(a), int(b)) for a, b in zip(starts, stops)]

@@ -1,0 +1,115 @@
+"""The grounding classifier phi: an MLP with a softmax over K modes, H hypotheses at once.
+
+The H hypotheses are independent MLPs evaluated as one batched matmul per layer, so
+training ten of them costs little more than one on a CPU.  A checkpoint is a
+``model.safetensors`` (weights + input normalisation) and a ``model.json`` (architecture);
+loading needs nothing from training.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+from torch import nn
+
+from modeground.errors import InputError
+from modeground.io import atomic_path, write_json_atomic
+
+
+@dataclass(frozen=True)
+class ClassifierConfig:
+    input_dim: int
+    num_modes: int
+    hidden: tuple[int, ...] = (64, 64)
+    heads: int = 1
+    feature_names: tuple[str, ...] = ()
+
+
+class ModeClassifier(nn.Module):
+    """``forward(states: (..., D)) -> logits (H, ..., K)``; ``beliefs`` applies the softmax."""
+
+    def __init__(self, config: ClassifierConfig, seed: int = 0):
+        super().__init__()
+        self.config = config
+        sizes = (config.input_dim, *config.hidden, config.num_modes)
+        generator = torch.Generator().manual_seed(seed)
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        for fan_in, fan_out in zip(sizes[:-1], sizes[1:]):
+            bound = 1.0 / np.sqrt(fan_in)  # PyTorch's nn.Linear initialisation
+            w = (torch.rand(config.heads, fan_in, fan_out, generator=generator) * 2 - 1) * bound
+            b = (torch.rand(config.heads, 1, fan_out, generator=generator) * 2 - 1) * bound
+            self.weights.append(nn.Parameter(w))
+            self.biases.append(nn.Parameter(b))
+        self.register_buffer("input_mean", torch.zeros(config.input_dim))
+        self.register_buffer("input_scale", torch.ones(config.input_dim))
+
+    def set_normalization(self, states: np.ndarray) -> None:
+        """Standardise inputs with the mean and spread of ``states: (M, D)``."""
+        states = torch.as_tensor(states, dtype=torch.float32)
+        self.input_mean.copy_(states.mean(0))
+        self.input_scale.copy_(states.std(0).clamp_min(1e-6))
+
+    def forward(self, states: torch.Tensor) -> torch.Tensor:
+        lead = states.shape[:-1]
+        x = ((states - self.input_mean) / self.input_scale).reshape(1, -1, states.shape[-1])
+        x = x.expand(self.config.heads, -1, -1)
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
+            x = torch.baddbmm(b, x, w)
+            if i < last:
+                x = torch.relu(x)
+        return x.reshape(self.config.heads, *lead, self.config.num_modes)
+
+    def beliefs(self, states: torch.Tensor) -> torch.Tensor:
+        return torch.softmax(self.forward(states), dim=-1)
+
+    def keep_head(self, head: int) -> ModeClassifier:
+        """A one-hypothesis classifier holding hypothesis ``head``."""
+        config = ClassifierConfig(**{**asdict(self.config), "heads": 1})
+        single = ModeClassifier(config)
+        with torch.no_grad():
+            for dst, src in zip(single.weights, self.weights):
+                dst.copy_(src[head : head + 1])
+            for dst, src in zip(single.biases, self.biases):
+                dst.copy_(src[head : head + 1])
+            single.input_mean.copy_(self.input_mean)
+            single.input_scale.copy_(self.input_scale)
+        return single
+
+    @torch.no_grad()
+    def predict(self, states: np.ndarray, head: int = 0, batch: int = 65536) -> np.ndarray:
+        """``states: (..., D)`` -> ``(...) int64`` most likely mode under hypothesis ``head``."""
+        states = np.asarray(states, dtype=np.float32)
+        flat = torch.from_numpy(states.reshape(-1, states.shape[-1]))
+        device = self.input_mean.device
+        out = [self.forward(flat[i : i + batch].to(device))[head].argmax(-1).cpu() for i in range(0, len(flat), batch)]
+        return torch.cat(out).numpy().reshape(states.shape[:-1])
+
+    # --- checkpoints -------------------------------------------------------------------
+
+    def save(self, directory: str | Path) -> None:
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        tensors = {k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}
+        with atomic_path(directory / "model.safetensors") as tmp:
+            save_file(tensors, str(tmp))
+        write_json_atomic(directory / "model.json", asdict(self.config))
+
+    @classmethod
+    def load(cls, directory: str | Path) -> ModeClassifier:
+        directory = Path(directory)
+        for name in ("model.json", "model.safetensors"):
+            if not (directory / name).is_file():
+                raise InputError(f"no {name} here; expected a model directory written by 'modeground train'", str(directory))
+        raw = json.loads((directory / "model.json").read_text())
+        config = ClassifierConfig(**{**raw, "hidden": tuple(raw["hidden"]),
+                                     "feature_names": tuple(raw.get("feature_names", ()))})
+        model = cls(config)
+        model.load_state_dict(load_file(str(directory / "model.safetensors")))
+        return model

@@ -1,0 +1,231 @@
+"""Training the grounding classifier from success-labelled trajectories.
+
+Two phases, chosen by measurement on the authors' released tasks (README, "Training"):
+1. *Race*: ``hypotheses`` independent MLPs train together for ``race_epochs``; some fall
+   into a local minimum that leaves failures unexplained (full-data loss stuck near -0.86
+   instead of -1), which shows early.  The one with the lowest training loss is kept —
+   a training signal only, never the ground truth.
+2. *Refine*: the kept hypothesis trains alone (its Adam moments carried over) with a
+   cosine learning-rate decay to ``epochs``.
+
+Mini-batches of trajectories beat full batch on a CPU: the same wall time buys ~10x the
+updates.  State is checkpointed every ``checkpoint_every`` epochs; ``resume=True``
+continues from it and ends with the same weights as an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+
+from modeground.data import TrajectorySet
+from modeground.grounding.losses import LossWeights, total_loss
+from modeground.grounding.model import ClassifierConfig, ModeClassifier
+from modeground.io import atomic_path, write_json_atomic
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    hidden: tuple[int, ...] = (64, 64)
+    hypotheses: int = 6
+    race_epochs: int = 30
+    epochs: int = 300
+    batch_size: int = 100
+    lr: float = 1e-2
+    warmup_epochs: int = 10
+    final_lr_fraction: float = 0.01
+    weights: LossWeights = field(default_factory=lambda: LossWeights(success=10.0, failure=1.0, init_final=1.0))
+    prior_epochs: int = 5
+    checkpoint_every: int = 25
+    seed: int = 0
+
+    @classmethod
+    def from_dict(cls, data: dict) -> TrainConfig:
+        data = dict(data)
+        data["hidden"] = tuple(data.get("hidden", cls.hidden))
+        data["weights"] = LossWeights(**data.get("weights", {}))
+        return cls(**data)
+
+
+def pick_device() -> torch.device:
+    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+
+
+@dataclass
+class _Batchable:
+    """The trajectory set as tensors on the training device."""
+
+    states: torch.Tensor   # (N, T, D) float32
+    mask: torch.Tensor     # (N, T) bool
+    success: torch.Tensor  # (N,) bool
+    lengths: torch.Tensor  # (N,) int64
+
+    @classmethod
+    def of(cls, data: TrajectorySet, device: torch.device) -> _Batchable:
+        return cls(torch.from_numpy(data.states).to(device), torch.from_numpy(data.mask).to(device),
+                   torch.from_numpy(data.success).to(device), torch.from_numpy(data.lengths).to(device))
+
+    def losses(self, model: ModeClassifier, feasibility, weights, index=slice(None)) -> dict[str, torch.Tensor]:
+        return total_loss(model(self.states[index]), feasibility, self.mask[index], self.success[index],
+                          self.lengths[index], weights)
+
+
+def learning_rate(config: TrainConfig, epoch: float) -> float:
+    """Linear warm-up, constant through the race, then cosine decay to the final fraction."""
+    if epoch < config.warmup_epochs:
+        return config.lr * (epoch + 1) / config.warmup_epochs
+    if epoch < config.race_epochs:
+        return config.lr
+    progress = (epoch - config.race_epochs) / max(1, config.epochs - config.race_epochs)
+    low = config.lr * config.final_lr_fraction
+    return low + 0.5 * (config.lr - low) * (1 + math.cos(math.pi * min(progress, 1.0)))
+
+
+class Trainer:
+    """Trains a :class:`ModeClassifier`; ``run()`` returns the kept one-hypothesis model."""
+
+    def __init__(self, data: TrajectorySet, feasibility: np.ndarray, config: TrainConfig,
+                 workdir: str | Path | None = None, device: torch.device | None = None):
+        self.config = config
+        self.device = device or pick_device()
+        self.data = _Batchable.of(data, self.device)
+        self.feasibility = torch.as_tensor(feasibility, dtype=torch.float32, device=self.device)
+        self.workdir = Path(workdir) if workdir else None
+        model_config = ClassifierConfig(input_dim=data.states.shape[2], num_modes=feasibility.shape[0],
+                                        hidden=config.hidden, heads=config.hypotheses,
+                                        feature_names=tuple(data.feature_names))
+        self.model = ModeClassifier(model_config, seed=config.seed).to(self.device)
+        self.model.set_normalization(data.states[data.mask])
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.lr)
+        self.generator = torch.Generator().manual_seed(config.seed)
+        self.epoch = 0
+        self.kept_head: int | None = None
+        self.history: list[dict] = []
+
+    # --- the loop --------------------------------------------------------------------
+
+    def run(self, resume: bool = False, progress: Callable[[int, dict], None] | None = None) -> ModeClassifier:
+        if resume and self.workdir and (self.workdir / "train_state.json").is_file():
+            self._load_state()
+        while self.epoch < self.config.epochs:
+            if self.epoch == self.config.race_epochs and self.kept_head is None:
+                self._keep_best()
+            stats = self._train_epoch()
+            self.epoch += 1
+            if progress:
+                progress(self.epoch, stats)
+            if self.workdir and self.epoch % self.config.checkpoint_every == 0:
+                self._save_state()
+        if self.kept_head is None:
+            self._keep_best()
+        return self.model
+
+    def _prior_targets(self) -> torch.Tensor:
+        """``(N, T) int64`` rough mode guesses from progress along each successful
+        trajectory (its first K-th is mode 0, and so on); -1 on failures and padding."""
+        t = torch.arange(self.data.states.shape[1], device=self.device)[None, :].float()
+        progress = t / (self.data.lengths[:, None] - 1).clamp_min(1)
+        k = self.model.config.num_modes
+        guess = (progress * k).long().clamp(max=k - 1)
+        return torch.where(self.data.mask & self.data.success[:, None], guess, torch.full_like(guess, -1))
+
+    def _train_epoch(self) -> dict:
+        n = len(self.data.states)
+        order = torch.randperm(n, generator=self.generator).to(self.device)
+        steps = math.ceil(n / self.config.batch_size)
+        total = 0.0
+        for step in range(steps):
+            for group in self.optimizer.param_groups:
+                group["lr"] = learning_rate(self.config, self.epoch + step / steps)
+            index = order[step * self.config.batch_size:(step + 1) * self.config.batch_size]
+            if self.epoch < self.config.prior_epochs:
+                logits = self.model(self.data.states[index])
+                target = self._prior_targets()[index].expand(logits.shape[0], -1, -1)
+                loss = torch.nn.functional.cross_entropy(logits.flatten(0, 2), target.flatten(), ignore_index=-1) * logits.shape[0]
+            else:
+                loss = self.data.losses(self.model, self.feasibility, self.config.weights, index)["total"].sum()
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            self.optimizer.step()
+            total += loss.item() / steps
+        return {"loss": total / self.model.config.heads, "lr": learning_rate(self.config, self.epoch)}
+
+    @torch.no_grad()
+    def full_losses(self) -> dict[str, np.ndarray]:
+        """Every loss term on the whole training set, per hypothesis."""
+        out: dict[str, list] = {}
+        for start in range(0, len(self.data.states), 1000):
+            terms = self.data.losses(self.model, self.feasibility, self.config.weights, slice(start, start + 1000))
+            share = len(self.data.states[start:start + 1000]) / len(self.data.states)
+            for key, value in terms.items():
+                out.setdefault(key, []).append(value.cpu().numpy() * share)
+        return {k: np.sum(v, axis=0) for k, v in out.items()}
+
+    def _keep_best(self) -> None:
+        losses = self.full_losses()
+        best = int(np.argmin(losses["total"]))
+        self.history.append({"epoch": self.epoch, "race_losses": losses["total"].tolist(), "kept": best})
+        state = self.optimizer.state_dict()["state"]
+        self.model = self.model.keep_head(best).to(self.device)
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=self.config.lr)
+        self.optimizer.load_state_dict({
+            "state": {i: {k: (v[best:best + 1].clone() if v.dim() > 0 else v.clone()) for k, v in s.items()}
+                      for i, s in state.items()},
+            "param_groups": self.optimizer.state_dict()["param_groups"],
+        })
+        self.kept_head = best
+
+    # --- resumable state (safetensors + JSON, no pickles) ------------------------------
+
+    def _save_state(self) -> None:
+        tensors = {f"model.{k}": v.detach().cpu().contiguous() for k, v in self.model.state_dict().items()}
+        for i, s in self.optimizer.state_dict()["state"].items():
+            for k, v in s.items():
+                tensors[f"optim.{i}.{k}"] = torch.as_tensor(v).detach().cpu().contiguous()
+        tensors["rng"] = self.generator.get_state()
+        with atomic_path(self.workdir / "train_state.safetensors") as tmp:
+            save_file(tensors, str(tmp))
+        write_json_atomic(self.workdir / "train_state.json", {
+            "epoch": self.epoch, "kept_head": self.kept_head, "history": self.history,
+            "config": asdict(self.config), "heads": self.model.config.heads})
+
+    def _load_state(self) -> None:
+        meta = json.loads((self.workdir / "train_state.json").read_text())
+        if meta["config"] != json.loads(json.dumps(asdict(self.config))):
+            raise ValueError(f"{self.workdir}: the saved training state was made with other settings; "
+                             "rerun without --resume or with the same settings")
+        tensors = load_file(str(self.workdir / "train_state.safetensors"))
+        if meta["kept_head"] is not None:
+            self.model = self.model.keep_head(0).to(self.device)
+            self.optimizer = torch.optim.Adam(self.model.parameters(), lr=self.config.lr)
+        self.model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
+        state: dict = {}
+        for key, value in tensors.items():
+            if key.startswith("optim."):
+                _, i, name = key.split(".", 2)
+                state.setdefault(int(i), {})[name] = value.to(self.device) if name != "step" else value
+        self.optimizer.load_state_dict({"state": state, "param_groups": self.optimizer.state_dict()["param_groups"]})
+        self.generator.set_state(tensors["rng"])
+        self.epoch, self.kept_head, self.history = meta["epoch"], meta["kept_head"], meta["history"]
+
+
+def train_classifier(data: TrajectorySet, feasibility: np.ndarray, config: TrainConfig,
+                     workdir: str | Path | None = None, resume: bool = False,
+                     progress: Callable[[int, dict], None] | None = None) -> tuple[ModeClassifier, dict]:
+    """Trains and returns ``(model, summary)``; ``summary`` has the seconds and final losses."""
+    started = time.perf_counter()
+    trainer = Trainer(data, feasibility, config, workdir)
+    model = trainer.run(resume=resume, progress=progress)
+    final = {k: float(v[0]) for k, v in trainer.full_losses().items()}
+    summary = {"train_seconds": time.perf_counter() - started, "epochs": trainer.epoch,
+               "final_losses": final, "history": trainer.history, "device": str(trainer.device)}
+    return model.cpu(), summary
+
