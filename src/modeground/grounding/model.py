@@ -99,7 +99,7 @@ class ModeClassifier(nn.Module):
         tensors = {k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}
         with atomic_path(directory / "model.safetensors") as tmp:
             save_file(tensors, str(tmp))
-        write_json_atomic(directory / "model.json", asdict(self.config))
+        write_json_atomic(directory / "model.json", {"kind": "mlp", **asdict(self.config)})
 
     @classmethod
     def load(cls, directory: str | Path) -> ModeClassifier:
@@ -108,6 +108,7 @@ class ModeClassifier(nn.Module):
             if not (directory / name).is_file():
                 raise InputError(f"no {name} here; expected a model directory written by 'modeground train'", str(directory))
         raw = json.loads((directory / "model.json").read_text())
+        raw.pop("kind", None)
         config = ClassifierConfig(**{**raw, "hidden": tuple(raw["hidden"]),
                                      "feature_names": tuple(raw.get("feature_names", ()))})
         model = cls(config)

@@ -43,7 +43,6 @@ class TrainConfig:
     warmup_epochs: int = 10
     final_lr_fraction: float = 0.01
     weights: LossWeights = field(default_factory=lambda: LossWeights(success=10.0, failure=1.0, init_final=1.0))
-    prior_epochs: int = 5
     checkpoint_every: int = 25
     seed: int = 0
 
@@ -128,15 +127,6 @@ class Trainer:
             self._keep_best()
         return self.model
 
-    def _prior_targets(self) -> torch.Tensor:
-        """``(N, T) int64`` rough mode guesses from progress along each successful
-        trajectory (its first K-th is mode 0, and so on); -1 on failures and padding."""
-        t = torch.arange(self.data.states.shape[1], device=self.device)[None, :].float()
-        progress = t / (self.data.lengths[:, None] - 1).clamp_min(1)
-        k = self.model.config.num_modes
-        guess = (progress * k).long().clamp(max=k - 1)
-        return torch.where(self.data.mask & self.data.success[:, None], guess, torch.full_like(guess, -1))
-
     def _train_epoch(self) -> dict:
         n = len(self.data.states)
         order = torch.randperm(n, generator=self.generator).to(self.device)
@@ -146,12 +136,7 @@ class Trainer:
             for group in self.optimizer.param_groups:
                 group["lr"] = learning_rate(self.config, self.epoch + step / steps)
             index = order[step * self.config.batch_size:(step + 1) * self.config.batch_size]
-            if self.epoch < self.config.prior_epochs:
-                logits = self.model(self.data.states[index])
-                target = self._prior_targets()[index].expand(logits.shape[0], -1, -1)
-                loss = torch.nn.functional.cross_entropy(logits.flatten(0, 2), target.flatten(), ignore_index=-1) * logits.shape[0]
-            else:
-                loss = self.data.losses(self.model, self.feasibility, self.config.weights, index)["total"].sum()
+            loss = self.data.losses(self.model, self.feasibility, self.config.weights, index)["total"].sum()
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             self.optimizer.step()

@@ -1,0 +1,108 @@
+"""Grounding quality and speed on 2D navigation: generated tasks over seeds, and the
+paper authors' released tasks.  Run on demand, not as a test:
+
+    python benchmarks/nav_grounding.py generated --modes 3 4 5 --seeds 0 1 2 3 4 --out bench/generated.json
+    python benchmarks/nav_grounding.py reference --out bench/reference.json
+    python benchmarks/nav_grounding.py augment
+
+Each row is measured in this process; results are written atomically after every row,
+and rows already in --out are skipped, so an interrupted benchmark resumes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+
+from modeground.envs.polygon_demos import scripted_demos
+from modeground.envs.polygon_generator import generate_task
+from modeground.io import write_json_atomic
+from modeground.perturb import augment
+
+REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "glide-official"
+
+
+def _rows(out: Path) -> list[dict]:
+    return json.loads(out.read_text()) if out.is_file() else []
+
+
+def generated(args) -> None:
+    rows = _rows(args.out)
+    done = {(r["modes"], r["seed"]) for r in rows}
+    for modes in args.modes:
+        for seed in args.seeds:
+            if (modes, seed) in done:
+                continue
+            run_dir = args.out.parent / f"run_{modes}_{seed}"
+            started = time.perf_counter()
+            cmd = ["modeground", "run", "nav", "--modes", str(modes), "--seed", str(seed), "--out", str(run_dir)]
+            subprocess.run(cmd, check=True, capture_output=True)
+            wall = time.perf_counter() - started
+            res = json.loads((run_dir / "results.json").read_text())
+            rows.append({"modes": modes, "seed": seed, "mode_overlap": res["mode_overlap"], "mode_miou": res["mode_miou"],
+                         "label_accuracy": res["label_accuracy"], "train_seconds": res["train_seconds"],
+                         "run_seconds": wall, "peak_memory_mb": res["peak_memory_mb"]})
+            write_json_atomic(args.out, rows)
+            print(json.dumps(rows[-1]), flush=True)
+    for modes in args.modes:
+        sel = [r for r in rows if r["modes"] == modes]
+        print(f"{modes} modes: median overlap {statistics.median(r['mode_overlap'] for r in sel):.3f} "
+              f"(min {min(r['mode_overlap'] for r in sel):.3f}), median mIoU "
+              f"{statistics.median(r['mode_miou'] for r in sel):.3f} (min {min(r['mode_miou'] for r in sel):.3f})")
+
+
+def reference(args) -> None:
+    rows = _rows(args.out)
+    done = {r["task"] for r in rows}
+    for name in ("polygon_2", "polygon_3", "polygon_4"):
+        if name in done:
+            continue
+        root = REFERENCE / name
+        model = args.out.parent / f"ref_{name}"
+        train = subprocess.run(["modeground", "train", "--task", str(root / "task.json"), "--data",
+                                str(root / "data.npz"), "--seed", "0", "--out", str(model)],
+                               check=True, capture_output=True, text=True)
+        ev = subprocess.run(["modeground", "evaluate", "--task", str(root / "task.json"), "--model", str(model)],
+                            check=True, capture_output=True, text=True)
+        rows.append({"task": name, **json.loads(ev.stdout), "train_seconds": json.loads(train.stdout)["train_seconds"]})
+        write_json_atomic(args.out, rows)
+        print(json.dumps(rows[-1]), flush=True)
+
+
+def augment_speed(args) -> None:
+    """1000 labelled perturbed trajectories (T = 100), per perturbation kind."""
+    for modes in (3, 5):
+        task = generate_task(modes, 0)
+        demos = scripted_demos(task, 6, seed=0)
+        for kind in ("detour", "impulse", "mixed"):
+            times = []
+            for repeat in range(5):
+                started = time.perf_counter()
+                _, report = augment(demos, task.success, task.bounds, 500, 500, seed=repeat, kind=kind)
+                times.append(time.perf_counter() - started)
+            print(f"{modes} modes {kind}: median {statistics.median(times):.3f} s per 1000 "
+                  f"(raw success {report.raw_success_fraction:.2f})")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="what", required=True)
+    g = sub.add_parser("generated")
+    g.add_argument("--modes", type=int, nargs="+", default=[3, 4, 5])
+    g.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    g.add_argument("--out", type=Path, default=Path("bench/generated.json"))
+    r = sub.add_parser("reference")
+    r.add_argument("--out", type=Path, default=Path("bench/reference.json"))
+    sub.add_parser("augment")
+    args = parser.parse_args()
+    {"generated": generated, "reference": reference, "augment": augment_speed}[args.what](args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,3 @@
+from modeground.cli import app
+
+app(prog_name="modeground")

@@ -1,0 +1,51 @@
+"""The clustering baseline (paper Fig. 4e): k-means++ on demonstration states.
+
+Clusters carry no mode identity, so they are numbered by when the demonstrations first
+visit them on average: the earliest becomes mode 0, the latest mode K-1.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+from sklearn.cluster import KMeans
+
+from modeground.io import atomic_path, write_json_atomic
+
+
+class KMeansSegmenter:
+    def __init__(self, num_modes: int, seed: int = 0):
+        self.num_modes = num_modes
+        self.seed = seed
+        self.centres: np.ndarray | None = None  # (K, D), row k = mode k
+
+    def fit(self, demos: np.ndarray) -> KMeansSegmenter:
+        """``demos: (M, T, D)`` successful demonstrations."""
+        m, t, d = demos.shape
+        kmeans = KMeans(self.num_modes, init="k-means++", n_init=10, random_state=self.seed)
+        labels = kmeans.fit_predict(demos.reshape(-1, d)).reshape(m, t)
+        progress = np.broadcast_to(np.linspace(0, 1, t), (m, t))
+        mean_time = np.array([progress[labels == k].mean() for k in range(self.num_modes)])
+        self.centres = kmeans.cluster_centers_[np.argsort(mean_time)]
+        return self
+
+    def predict(self, states: np.ndarray) -> np.ndarray:
+        """``states: (..., D)`` -> ``(...) int64`` index of the nearest centre."""
+        flat = states.reshape(-1, states.shape[-1])
+        dist = ((flat[:, None, :] - self.centres[None]) ** 2).sum(-1)
+        return dist.argmin(1).reshape(states.shape[:-1])
+
+    def save(self, directory: str | Path) -> None:
+        directory = Path(directory)
+        with atomic_path(directory / "model.safetensors") as tmp:
+            save_file({"centres": torch.from_numpy(self.centres.astype(np.float32))}, str(tmp))
+        write_json_atomic(directory / "model.json", {"kind": "kmeans", "num_modes": self.num_modes, "seed": self.seed})
+
+    @classmethod
+    def load(cls, directory: str | Path, meta: dict) -> KMeansSegmenter:
+        model = cls(meta["num_modes"], meta["seed"])
+        model.centres = load_file(str(Path(directory) / "model.safetensors"))["centres"].numpy().astype(np.float64)
+        return model

@@ -1,0 +1,191 @@
+"""The ``modeground`` command line."""
+
+from __future__ import annotations
+
+import json
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from modeground.errors import InputError
+
+app = typer.Typer(help="GLiDE: ground language plans in demonstrations through counterfactual perturbations.",
+                  no_args_is_help=True, add_completion=False)
+nav_app = typer.Typer(help="The 2D polygon navigation domain.", no_args_is_help=True)
+run_app = typer.Typer(help="Whole pipelines, end to end, into a run directory.", no_args_is_help=True)
+app.add_typer(nav_app, name="nav")
+app.add_typer(run_app, name="run")
+console = Console(stderr=True)
+
+
+@contextmanager
+def _user_errors():
+    try:
+        yield
+    except InputError as err:
+        console.print(f"[red]error:[/red] {err}", highlight=False)
+        raise typer.Exit(2)
+
+
+@contextmanager
+def _progress(description: str, total: int):
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*columns, console=console, transient=False, disable=not console.is_terminal) as bar:
+        tasks: dict[str, int] = {}
+
+        def update(name: str, done: int, total_: int = total) -> None:
+            if name not in tasks:
+                tasks[name] = bar.add_task(f"{description} {name}", total=total_)
+            bar.update(tasks[name], completed=done)
+
+        yield update
+
+
+def _load_task(path: Path):
+    from modeground.envs.polygon import PolygonTask
+
+    return PolygonTask.load(path)
+
+
+@nav_app.command("new")
+def nav_new(modes: int = typer.Option(5, help="number of modes K (free space + K-1 polygons)"),
+            seed: int = typer.Option(0, help="random seed"),
+            out: Path = typer.Option(..., help="task file to write (JSON)")) -> None:
+    """Generate a random chain of connected convex polygons."""
+    from modeground.envs.polygon_generator import generate_task
+
+    with _user_errors():
+        if modes < 2:
+            raise InputError(f"option '--modes' is {modes}; expected at least 2")
+        generate_task(modes, seed).save(out)
+    console.print(f"wrote {out} ({modes} modes, seed {seed})")
+
+
+@nav_app.command("demos")
+def nav_demos(task: Path = typer.Option(..., help="task file"), n: int = typer.Option(6, help="number of demos"),
+              seed: int = typer.Option(0), length: int = typer.Option(100, help="states per demo (T)"),
+              out: Path = typer.Option(..., help="trajectory file to write (.npz)")) -> None:
+    """Scripted successful demonstrations."""
+    from modeground.envs.polygon_demos import scripted_demos
+
+    with _user_errors():
+        demos = scripted_demos(_load_task(task), n, seed=seed, length=length)
+        demos.save(out)
+    console.print(f"wrote {out}: {n} demonstrations of {length} states")
+
+
+@app.command()
+def augment(task: Path = typer.Option(..., help="task file"), demos: Path = typer.Option(..., help="demonstrations (.npz)"),
+            n_success: int = typer.Option(500), n_fail: int = typer.Option(500), seed: int = typer.Option(0),
+            perturbation: str = typer.Option("detour", help="detour | impulse | mixed"),
+            out: Path = typer.Option(..., help="trajectory file to write (.npz)")) -> None:
+    """Perturbed demo replays labelled by the task's success oracle."""
+    from modeground.data import TrajectorySet
+    from modeground.perturb import KINDS
+    from modeground.perturb import augment as run_augment
+
+    with _user_errors():
+        if perturbation not in KINDS:
+            raise InputError(f"option '--perturbation' is {perturbation!r}; expected one of {', '.join(KINDS)}")
+        nav = _load_task(task)
+        demo_set = TrajectorySet.load(demos)
+        data, report = run_augment(demo_set, nav.success, nav.bounds, n_success, n_fail, seed, perturbation)
+        data.save(out)
+    print(json.dumps({"out": str(out), "n_success": n_success, "n_fail": n_fail,
+                      "raw_success_fraction": round(report.raw_success_fraction, 4), "generated": report.generated}))
+
+
+def _train_config(seed: int, epochs: Optional[int], hypotheses: Optional[int]):
+    from dataclasses import replace
+
+    from modeground.grounding.train import TrainConfig
+
+    config = TrainConfig(seed=seed)
+    if epochs is not None:
+        config = replace(config, epochs=epochs, race_epochs=min(config.race_epochs, epochs))
+    if hypotheses is not None:
+        config = replace(config, hypotheses=hypotheses)
+    return config
+
+
+@app.command()
+def train(task: Optional[Path] = typer.Option(None, help="nav task file; the spec follows from it"),
+          data: Path = typer.Option(..., help="labelled trajectories (.npz)"),
+          spec: Optional[Path] = typer.Option(None, help="task spec file; overrides the one implied by --task"),
+          ablation: Optional[str] = typer.Option(None, help="no_counterfactual | wrong_feasibility | no_prediction_losses | kmeans"),
+          seed: int = typer.Option(0), epochs: Optional[int] = typer.Option(None, help="training epochs (default 300)"),
+          hypotheses: Optional[int] = typer.Option(None, help="hypotheses raced at the start (default 6)"),
+          resume: bool = typer.Option(False, help="continue an interrupted run in --out"),
+          out: Path = typer.Option(..., help="model directory to write")) -> None:
+    """Train the grounding classifier."""
+    from modeground.data import TrajectorySet
+    from modeground.grounding.ablations import check_ablation
+    from modeground.pipeline import fit_grounding
+    from modeground.spec import TaskSpec
+
+    with _user_errors():
+        check_ablation(ablation)
+        if spec is not None:
+            task_spec = TaskSpec.load(spec)
+        elif task is not None:
+            task_spec = _load_task(task).spec()
+        else:
+            raise InputError("give '--task' (a nav task file) or '--spec' (a task spec file)")
+        trajectories = TrajectorySet.load(data, require_both_labels=ablation != "no_counterfactual")
+        config = _train_config(seed, epochs, hypotheses)
+        with _progress("training", config.epochs) as update:
+            _, summary = fit_grounding(task_spec, trajectories, config, out, ablation=ablation, resume=resume,
+                                       progress=lambda e, s: update("", e))
+    print(json.dumps({"out": str(out), "train_seconds": round(summary["train_seconds"], 2),
+                      "final_losses": summary.get("final_losses")}))
+
+
+@app.command()
+def evaluate(task: Path = typer.Option(..., help="nav task file (ground truth)"),
+             model: Path = typer.Option(..., help="model directory"),
+             data: Optional[Path] = typer.Option(None, help="held-out labelled trajectories for label accuracy")) -> None:
+    """Mode overlap, mIoU and label accuracy as JSON."""
+    from modeground.data import TrajectorySet
+    from modeground.pipeline import evaluate_grounding, load_segmenter
+
+    with _user_errors():
+        nav = _load_task(task)
+        segmenter, spec = load_segmenter(model)
+        trajectories = TrajectorySet.load(data) if data else None
+        result = evaluate_grounding(nav, segmenter, spec or nav.spec(), trajectories)
+    print(json.dumps({k: round(v, 4) for k, v in result.items()}))
+
+
+@run_app.command("nav")
+def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
+            modes: Optional[int] = typer.Option(None, help="generate a task with this many modes instead"),
+            seed: int = typer.Option(0), ablations: bool = typer.Option(False, help="also run ablations and baselines"),
+            epochs: Optional[int] = typer.Option(None), hypotheses: Optional[int] = typer.Option(None),
+            resume: bool = typer.Option(False, help="continue an interrupted run in --out"),
+            out: Path = typer.Option(..., help="run directory")) -> None:
+    """The whole 2D loop: task, demos, perturbations, training, evaluation, plots."""
+    from modeground.envs.polygon_generator import generate_task
+    from modeground.pipeline import NavRunConfig
+    from modeground.pipeline import run_nav as run
+
+    with _user_errors():
+        if (task is None) == (modes is None):
+            raise InputError("give exactly one of '--task' and '--modes'")
+        if modes is not None and modes < 2:
+            raise InputError(f"option '--modes' is {modes}; expected at least 2")
+        nav = _load_task(task) if task else generate_task(modes, seed)
+        config = NavRunConfig(modes=nav.num_modes, seed=seed, ablations=ablations,
+                              train=_train_config(seed, epochs, hypotheses))
+        with _progress("", config.train.epochs) as update:
+            results = run(nav, config, out, resume=resume, progress=update)
+    summary = {k: results[k] for k in ("mode_overlap", "mode_miou", "label_accuracy", "train_seconds")}
+    summary.update({f"{k}_overlap": v["mode_overlap"] for k, v in results.get("ablations", {}).items()})
+    print(json.dumps({k: round(v, 4) for k, v in summary.items()} | {"out": str(out)}))
+
+
+if __name__ == "__main__":
+    app()

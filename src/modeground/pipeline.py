@@ -1,0 +1,159 @@
+"""The grounding loop end to end: demos -> perturbations -> classifier -> evaluation.
+
+``fit_grounding`` and ``evaluate_grounding`` are what the ``train`` and ``evaluate``
+commands call; ``run_nav`` strings everything together for ``modeground run nav``.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import resource
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable, Protocol
+
+import numpy as np
+
+from modeground import __version__
+from modeground.baselines.kmeans import KMeansSegmenter
+from modeground.data import TrajectorySet
+from modeground.envs.polygon import PolygonTask
+from modeground.envs.polygon_demos import scripted_demos
+from modeground.errors import InputError
+from modeground.evaluate import label_accuracy, mode_miou, mode_overlap
+from modeground.grounding.ablations import ABLATIONS, ablate
+from modeground.grounding.model import ModeClassifier
+from modeground.grounding.train import TrainConfig, train_classifier
+from modeground.io import write_json_atomic
+from modeground.perturb import augment
+from modeground.spec import TaskSpec
+
+
+class Segmenter(Protocol):
+    def predict(self, states: np.ndarray) -> np.ndarray: ...
+
+
+def fit_grounding(spec: TaskSpec, data: TrajectorySet, config: TrainConfig, out: str | Path,
+                  ablation: str | None = None, resume: bool = False,
+                  progress: Callable[[int, dict], None] | None = None) -> tuple[Segmenter, dict]:
+    """Trains the classifier (or the k-means baseline) and saves it in ``out``."""
+    out = Path(out)
+    if ablation == "kmeans":
+        started = time.perf_counter()
+        model = KMeansSegmenter(spec.num_modes, config.seed).fit(data.states[data.success])
+        out.mkdir(parents=True, exist_ok=True)
+        model.save(out)
+        return model, {"train_seconds": time.perf_counter() - started, "num_modes": spec.num_modes}
+    spec, data, config = ablate(ablation, spec, data, config)
+    model, summary = train_classifier(data, spec.feasibility_matrix(), config, workdir=out, resume=resume,
+                                      progress=progress)
+    model.save(out)
+    summary["num_modes"] = spec.num_modes
+    write_json_atomic(out / "train.json", {"config": asdict(config), "spec": spec.to_dict(),
+                                            "ablation": ablation, "summary": summary})
+    return model, summary
+
+
+def load_segmenter(directory: str | Path) -> tuple[Segmenter, TaskSpec | None]:
+    """A saved classifier or k-means model and, where saved, the spec it was trained with."""
+    directory = Path(directory)
+    meta_path = directory / "model.json"
+    if not meta_path.is_file():
+        raise InputError("no model.json here; expected a model directory written by 'modeground train'", str(directory))
+    meta = json.loads(meta_path.read_text())
+    model = KMeansSegmenter.load(directory, meta) if meta.get("kind") == "kmeans" else ModeClassifier.load(directory)
+    spec = None
+    if (directory / "train.json").is_file():
+        spec = TaskSpec.from_dict(json.loads((directory / "train.json").read_text())["spec"])
+    return model, spec
+
+
+def evaluate_grounding(task: PolygonTask, model: Segmenter, spec: TaskSpec,
+                       data: TrajectorySet | None = None, resolution: int = 200) -> dict:
+    """Overlap and mIoU on the grid; label accuracy on ``data`` when given."""
+    _, _, grid = task.grid(resolution)
+    predicted, truth = model.predict(grid), task.true_modes(grid)
+    result = {"mode_overlap": mode_overlap(predicted, truth),
+              "mode_miou": mode_miou(predicted, truth, task.num_modes)}
+    if data is not None:
+        modes = model.predict(data.states)
+        result["label_accuracy"] = label_accuracy(modes, data.success, spec.feasibility_matrix(), data.lengths)
+    return result
+
+
+@dataclass(frozen=True)
+class NavRunConfig:
+    """Everything ``modeground run nav`` needs to rerun a result (written as config.json)."""
+
+    modes: int = 5
+    seed: int = 0
+    demos: int = 6
+    n_success: int = 500
+    n_fail: int = 500
+    n_test: int = 500
+    perturbation: str = "detour"
+    train: TrainConfig = field(default_factory=TrainConfig)
+    ablations: bool = False
+
+
+def run_nav(task: PolygonTask, config: NavRunConfig, out: str | Path, resume: bool = False,
+            progress: Callable[[str, int, int], None] | None = None) -> dict:
+    """The whole 2D loop in ``out``; returns (and writes) ``results.json``'s content."""
+    from modeground import plots
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(out / "config.json", {"task": task.to_dict(), **asdict(config)})
+    task.save(out / "task.json")
+    spec = task.spec()
+    spec.save(out / "spec.json")
+    started = time.perf_counter()
+    demos = scripted_demos(task, config.demos, seed=config.seed)
+    demos.save(out / "demos.npz")
+    data, report = augment(demos, task.success, task.bounds, config.n_success, config.n_fail,
+                           seed=config.seed, kind=config.perturbation)
+    data.save(out / "data.npz")
+    half = config.n_test // 2
+    test, _ = augment(demos, task.success, task.bounds, half, config.n_test - half,
+                      seed=config.seed + 10_000, kind=config.perturbation)
+    test.save(out / "test.npz")
+    augment_seconds = time.perf_counter() - started
+
+    def tick(name: str):
+        return (lambda epoch, stats: progress(name, epoch, config.train.epochs)) if progress else None
+
+    model, summary = fit_grounding(spec, data, config.train, out / "model", resume=resume, progress=tick("train"))
+    results = {"seed": config.seed, "version": __version__, "modes": task.num_modes,
+               **evaluate_grounding(task, model, spec, test),
+               "train_seconds": summary["train_seconds"], "augment_seconds": augment_seconds,
+               "raw_success_fraction": report.raw_success_fraction,
+               "final_losses": summary["final_losses"]}
+    _, _, grid = task.grid()
+    maps = {"GLiDE": (model.predict(grid), results["mode_overlap"])}
+    if config.ablations:
+        results["ablations"] = {}
+        for name in ABLATIONS:
+            ablated, ab_summary = fit_grounding(spec, data, config.train, out / "ablations" / name, ablation=name,
+                                                resume=resume, progress=tick(name))
+            ab_spec = spec.with_modes_dropped(1) if name == "wrong_feasibility" else spec
+            metrics = evaluate_grounding(task, ablated, ab_spec, test)
+            results["ablations"][name] = {**metrics, "train_seconds": ab_summary["train_seconds"]}
+            maps[name] = (ablated.predict(grid), metrics["mode_overlap"])
+    demo_modes = model.predict(demos.states)
+    results["demo_segmentation_accuracy"] = float((demo_modes == task.true_modes(demos.states)).mean())
+    results["peak_memory_mb"] = _peak_memory_mb()
+    plots.plot_task(task, demos.states, out / "task.png")
+    plots.plot_replays(task, data.states, data.success, out / "replays.png")
+    plots.plot_mode_map(task, maps["GLiDE"][0], out / "mode_map.png", results["mode_overlap"], results["mode_miou"])
+    if len(maps) > 1:
+        plots.plot_mode_maps(task, maps, out / "ablations.png")
+    plots.plot_segmentation(demo_modes, task.true_modes(demos.states), task.num_modes, out / "segmentation.png")
+    write_json_atomic(out / "results.json", results)
+    return results
+
+
+def _peak_memory_mb() -> float:
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / (1024 * 1024) if platform.system() == "Darwin" else peak / 1024

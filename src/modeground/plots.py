@@ -1,0 +1,98 @@
+"""Figures for papers: task maps, perturbed replays, learned mode maps, segmentation bars."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.colors import ListedColormap  # noqa: E402
+
+from modeground.envs.polygon import PolygonTask  # noqa: E402
+from modeground.io import atomic_path  # noqa: E402
+
+
+def mode_colors(num_modes: int) -> ListedColormap:
+    base = plt.get_cmap("tab10")
+    return ListedColormap([(0.93, 0.93, 0.93)] + [base(k % 10) for k in range(num_modes - 1)])
+
+
+def _save(fig, path: str | Path) -> None:
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=130, bbox_inches="tight", format=Path(path).suffix.lstrip(".") or "png")
+    plt.close(fig)
+
+
+def _draw_modes(ax, task: PolygonTask, modes: np.ndarray, resolution: int) -> None:
+    (x0, x1), (y0, y1) = task.bounds
+    ax.imshow(modes.reshape(resolution, resolution), origin="lower", extent=(x0, x1, y0, y1),
+              cmap=mode_colors(task.num_modes), vmin=0, vmax=task.num_modes - 1, interpolation="nearest")
+    ax.set_aspect("equal")
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+
+
+def plot_task(task: PolygonTask, demos: np.ndarray, path: str | Path, resolution: int = 200) -> None:
+    """Ground-truth modes with the demonstrations ``demos: (M, T, 2)``."""
+    fig, ax = plt.subplots(figsize=(5, 5))
+    _, _, grid = task.grid(resolution)
+    _draw_modes(ax, task, task.true_modes(grid), resolution)
+    for demo in demos:
+        ax.plot(demo[:, 0], demo[:, 1], "-", color="black", lw=1.2)
+        ax.plot(*demo[0], "o", color="black", ms=4)
+    ax.set_title(f"{task.num_modes}-mode task and {len(demos)} demonstrations")
+    _save(fig, path)
+
+
+def plot_replays(task: PolygonTask, states: np.ndarray, success: np.ndarray, path: str | Path,
+                 per_panel: int = 40, resolution: int = 200) -> None:
+    """Successful and failing perturbed replays side by side."""
+    fig, axes = plt.subplots(1, 2, figsize=(10, 5))
+    _, _, grid = task.grid(resolution)
+    truth = task.true_modes(grid)
+    for ax, label, color, name in ((axes[0], True, "tab:green", "successful"), (axes[1], False, "tab:red", "failing")):
+        _draw_modes(ax, task, truth, resolution)
+        for traj in states[success == label][:per_panel]:
+            ax.plot(traj[:, 0], traj[:, 1], "-", color=color, lw=0.6, alpha=0.7)
+        ax.set_title(f"{name} replays ({int((success == label).sum())} in all, {per_panel} shown)")
+    _save(fig, path)
+
+
+def plot_mode_map(task: PolygonTask, predicted: np.ndarray, path: str | Path, overlap: float, miou: float,
+                  title: str = "learned", resolution: int = 200) -> None:
+    """The learned mode map ``predicted: (R*R,)`` beside the ground truth."""
+    fig, axes = plt.subplots(1, 2, figsize=(10, 5))
+    _, _, grid = task.grid(resolution)
+    _draw_modes(axes[0], task, task.true_modes(grid), resolution)
+    axes[0].set_title("ground truth")
+    _draw_modes(axes[1], task, predicted, resolution)
+    axes[1].set_title(f"{title}: overlap {overlap:.3f}, mIoU {miou:.3f}")
+    _save(fig, path)
+
+
+def plot_mode_maps(task: PolygonTask, maps: dict[str, tuple[np.ndarray, float]], path: str | Path,
+                   resolution: int = 200) -> None:
+    """A row of mode maps, ``maps[name] = (predicted (R*R,), overlap)``: method vs ablations."""
+    fig, axes = plt.subplots(1, len(maps), figsize=(4 * len(maps), 4.2))
+    for ax, (name, (predicted, overlap)) in zip(np.atleast_1d(axes), maps.items()):
+        _draw_modes(ax, task, predicted, resolution)
+        ax.set_title(f"{name}\noverlap {overlap:.3f}", fontsize=10)
+    _save(fig, path)
+
+
+def plot_segmentation(predicted: np.ndarray, true: np.ndarray, num_modes: int, path: str | Path) -> None:
+    """Colour bars, predicted above true, for demos ``predicted, true: (M, T) int``."""
+    m = len(predicted)
+    fig, axes = plt.subplots(m, 1, figsize=(8, 0.9 * m + 0.4), squeeze=False)
+    cmap = mode_colors(num_modes)
+    for i, ax in enumerate(axes[:, 0]):
+        ax.imshow(np.stack([predicted[i], true[i]]), aspect="auto", cmap=cmap, vmin=0, vmax=num_modes - 1,
+                  interpolation="nearest")
+        ax.set_yticks([0, 1], ["predicted", "true"], fontsize=7)
+        ax.set_xticks([])
+        ax.set_ylabel(f"demo {i}", fontsize=7, rotation=0, ha="right", va="center")
+    axes[-1, 0].set_xlabel("time step")
+    _save(fig, path)

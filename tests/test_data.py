@@ -1,0 +1,52 @@
+import numpy as np
+import pytest
+
+from modeground.data import TrajectorySet
+from modeground.errors import InputError
+
+
+def _save(tmp_path, **arrays):
+    path = tmp_path / "data.npz"
+    np.savez(path, **arrays)
+    return path
+
+
+def test_round_trip(tmp_path):
+    data = TrajectorySet(np.random.rand(4, 10, 2).astype(np.float32), np.array([1, 0, 1, 0], bool),
+                         np.array([10, 5, 7, 10]), ("x", "y"))
+    data.save(tmp_path / "d.npz")
+    back = TrajectorySet.load(tmp_path / "d.npz")
+    assert np.array_equal(back.states, data.states) and back.lengths.tolist() == [10, 5, 7, 10]
+    assert back.feature_names == ("x", "y") and back.mask.sum() == 32
+
+
+good = dict(states=np.zeros((3, 5, 2), np.float32), success=np.array([True, False, True]))
+
+
+@pytest.mark.parametrize("arrays, message", [
+    (dict(success=good["success"]), "missing array 'states'"),
+    (dict(states=good["states"]), "missing array 'success'"),
+    (dict(states=np.zeros((3, 5)), success=good["success"]), "expected a numeric \\(N, T, D\\)"),
+    (dict(states=good["states"], success=np.array([True, False])), "expected \\(3,\\)"),
+    (dict(states=np.full((3, 5, 2), np.nan), success=good["success"]), "NaN or inf"),
+    (dict(states=good["states"], success=good["success"], lengths=np.array([5, 9, 5])), "'lengths' must lie"),
+])
+def test_bad_trajectory_files(tmp_path, arrays, message):
+    path = _save(tmp_path, **arrays)
+    with pytest.raises(InputError, match=message) as err:
+        TrajectorySet.load(path)
+    assert str(path) in str(err.value)
+
+
+def test_single_class_rejected_for_training(tmp_path):
+    path = _save(tmp_path, states=good["states"], success=np.ones(3, bool))
+    TrajectorySet.load(path)
+    with pytest.raises(InputError, match="every trajectory successful"):
+        TrajectorySet.load(path, require_both_labels=True)
+
+
+def test_nan_in_padding_is_allowed(tmp_path):
+    states = np.zeros((2, 5, 2), np.float32)
+    states[0, 4] = np.nan
+    path = _save(tmp_path, states=states, success=np.array([True, False]), lengths=np.array([4, 5]))
+    assert TrajectorySet.load(path).lengths.tolist() == [4, 5]

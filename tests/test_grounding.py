@@ -1,0 +1,100 @@
+import numpy as np
+import pytest
+import torch
+
+from modeground.envs.polygon_demos import scripted_demos
+from modeground.evaluate import label_accuracy, mode_miou, mode_overlap, predicted_success, segment_boundaries
+from modeground.grounding.model import ClassifierConfig, ModeClassifier
+from modeground.grounding.train import TrainConfig, Trainer, learning_rate, train_classifier
+from modeground.perturb import augment
+
+
+@pytest.fixture(scope="module")
+def small_problem():
+    from modeground.envs.polygon import PolygonTask
+
+    polygons = [[[-1, -3], [3, -3], [3, 1], [-1, 1]], [[3, -3], [7, -3], [7, 1], [3, 1]]]
+    task = PolygonTask(np.array([[-8, 8], [-8, 8]]), [np.array(p, float) for p in polygons])
+    demos = scripted_demos(task, 4, seed=0)
+    data, _ = augment(demos, task.success, task.bounds, 150, 150, seed=0)
+    return task, demos, data
+
+
+def test_checkpoint_round_trip(tmp_path):
+    model = ModeClassifier(ClassifierConfig(2, 4, (16, 8), heads=3, feature_names=("x", "y")), seed=1)
+    model.set_normalization(np.random.rand(50, 2) * 5)
+    model.save(tmp_path)
+    loaded = ModeClassifier.load(tmp_path)
+    x = torch.randn(7, 2)
+    assert loaded.config == model.config
+    assert torch.equal(loaded(x), model(x))
+    single = model.keep_head(2)
+    assert torch.equal(single(x)[0], model(x)[2])
+
+
+def test_heads_are_independent():
+    model = ModeClassifier(ClassifierConfig(2, 3, (8,), heads=2))
+    x = torch.randn(5, 2)
+    model(x)[0].sum().backward()
+    assert model.weights[0].grad[1].abs().sum() == 0 and model.weights[0].grad[0].abs().sum() > 0
+
+
+def test_training_learns_the_regions(small_problem):
+    task, _, data = small_problem
+    config = TrainConfig(hypotheses=2, race_epochs=5, epochs=60, batch_size=50, seed=0)
+    model, summary = train_classifier(data, task.spec().feasibility_matrix(), config)
+    _, _, grid = task.grid(60)
+    predicted, truth = model.predict(grid), task.true_modes(grid)
+    assert mode_overlap(predicted, truth) > 0.92  # free space everywhere scores 0.875
+    assert mode_miou(predicted, truth, task.num_modes) > 0.5
+    assert summary["final_losses"]["fail"] < -0.9
+    assert summary["history"][0]["kept"] in (0, 1)
+
+
+def test_resume_matches_uninterrupted(small_problem, tmp_path):
+    task, _, data = small_problem
+    config = TrainConfig(hypotheses=2, race_epochs=3, epochs=8, batch_size=100, checkpoint_every=2, seed=4)
+    feasibility = task.spec().feasibility_matrix()
+    straight = Trainer(data, feasibility, config).run()
+    interrupted = Trainer(data, feasibility, config, workdir=tmp_path)
+    interrupted.config = config
+    for _ in range(6):  # stop after epoch 6, past the race
+        if interrupted.epoch == config.race_epochs:
+            interrupted._keep_best()
+        interrupted._train_epoch()
+        interrupted.epoch += 1
+        if interrupted.epoch % config.checkpoint_every == 0:
+            interrupted._save_state()
+    resumed = Trainer(data, feasibility, config, workdir=tmp_path).run(resume=True)
+    x = torch.randn(20, 2)
+    assert torch.allclose(resumed(x), straight(x), atol=1e-6)
+
+
+def test_learning_rate_schedule():
+    config = TrainConfig(lr=1.0, warmup_epochs=2, race_epochs=4, epochs=10, final_lr_fraction=0.0)
+    assert learning_rate(config, 0) == 0.5 and learning_rate(config, 3) == 1.0
+    assert learning_rate(config, 10) == pytest.approx(0.0) and learning_rate(config, 7) == pytest.approx(0.5)
+
+
+def test_metrics_hand_made():
+    truth = np.array([0, 0, 1, 1, 2, 2])
+    predicted = np.array([0, 1, 1, 1, 2, 0])
+    assert mode_overlap(predicted, truth) == pytest.approx(4 / 6)
+    assert mode_miou(predicted, truth, 3) == pytest.approx((2 / 3 + 1 / 2) / 2)
+    feasibility = np.array([[0, 0, -1], [0, 0, 0], [0, 0, 0]], float)
+    modes = np.array([[0, 1, 2], [0, 2, 2], [0, 1, 1]])
+    assert predicted_success(modes, feasibility).tolist() == [True, False, False]
+    assert label_accuracy(modes, np.array([True, True, False]), feasibility) == pytest.approx(2 / 3)
+    assert segment_boundaries(np.array([0, 0, 1, 1, 1, 2])) == [(0, 0, 2), (1, 2, 5), (2, 5, 6)]
+
+
+def test_kmeans_baseline_orders_clusters_by_time(small_problem):
+    from modeground.baselines.kmeans import KMeansSegmenter
+
+    _, demos, _ = small_problem
+    segmenter = KMeansSegmenter(3, seed=0).fit(demos.states)
+    modes = segmenter.predict(demos.states)
+    time = np.broadcast_to(np.arange(modes.shape[1]), modes.shape)
+    mean_time = [time[modes == k].mean() for k in range(3)]
+    assert mean_time == sorted(mean_time)
+    assert (modes[:, -1] == 2).all()  # every demo ends in the goal polygon, the latest cluster

@@ -1,0 +1,56 @@
+import numpy as np
+import pytest
+import torch
+
+from modeground.grounding.losses import (LossWeights, failure_loss, init_final_loss, success_loss, total_loss,
+                                         transition_scores)
+from modeground.spec import TaskSpec
+
+F3 = torch.tensor(TaskSpec.chain(3).feasibility_matrix())  # [[0,0,-1],[0,0,0],[0,0,0]]
+
+
+def one_hot(modes, k=3):
+    return torch.nn.functional.one_hot(torch.tensor(modes), k).float()[None]  # (1, N, T, K)
+
+
+def test_transition_scores_hand_computed():
+    beliefs = torch.tensor([[[[0.5, 0.5, 0.0], [0.0, 0.0, 1.0]]]])  # one trajectory, two steps
+    mask = torch.ones(1, 2, dtype=torch.bool)
+    # b1^T F b2 = 0.5 * F[0,2] + 0.5 * F[1,2] = -0.5
+    assert transition_scores(beliefs, F3, mask).item() == pytest.approx(-0.5)
+
+
+def test_success_and_failure_losses_hand_computed():
+    beliefs = one_hot([[0, 1, 2, 2], [0, 2, 2, 2], [0, 2, 0, 2]])
+    mask = torch.ones(3, 4, dtype=torch.bool)
+    scores = transition_scores(beliefs, F3, mask)
+    success = torch.tensor([True, True, False])
+    # successes: traj 0 all feasible (0), traj 1 one jump 0->2 (-1) over 3 pairs -> mean -1/3
+    assert success_loss(scores, mask, success).item() == pytest.approx((0 + 1 / 3) / 2)
+    # failure: two jumps sum -2, clipped at -1
+    assert failure_loss(scores, success).item() == pytest.approx(-1.0)
+
+
+def test_padding_is_ignored():
+    beliefs = one_hot([[0, 1, 2, 0]])
+    mask = torch.tensor([[True, True, True, False]])
+    scores = transition_scores(beliefs, F3, mask)
+    assert scores.sum().item() == 0  # the 2 -> 0 pair touches padding and a reversal anyway
+    beliefs = one_hot([[0, 1, 0, 2]])
+    assert transition_scores(beliefs, F3, mask).sum().item() == 0  # 0 -> 2 is in the padding
+
+
+def test_init_final_cross_entropy():
+    logits = torch.log(torch.tensor([[[[0.5, 0.25, 0.25], [0.1, 0.1, 0.8], [0.2, 0.2, 0.6]]]]))
+    value = init_final_loss(torch.log_softmax(logits, -1), torch.tensor([2]))
+    assert value.item() == pytest.approx(-(np.log(0.5) + np.log(0.8)))
+
+
+def test_total_loss_weights_and_per_hypothesis_shape():
+    logits = torch.randn(4, 5, 6, 3)
+    mask = torch.ones(5, 6, dtype=torch.bool)
+    success = torch.tensor([True, False, True, False, True])
+    terms = total_loss(logits, F3, mask, success, torch.full((5,), 6), LossWeights(2.0, 3.0, 5.0))
+    assert terms["total"].shape == (4,)
+    expected = 2 * terms["succ"] + 3 * terms["fail"] + 5 * terms["init_final"]
+    assert torch.allclose(terms["total"], expected)
