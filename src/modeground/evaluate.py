@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from modeground.spec import plan_success
+
 
 def mode_overlap(predicted: np.ndarray, true: np.ndarray) -> float:
     """Fraction of grid points whose predicted mode equals the true one. ``(M,)`` int each."""
@@ -24,12 +26,7 @@ def mode_miou(predicted: np.ndarray, true: np.ndarray, num_modes: int) -> float:
 def predicted_success(modes: np.ndarray, feasibility: np.ndarray, lengths: np.ndarray | None = None) -> np.ndarray:
     """``modes: (N, T) int`` -> ``(N,) bool``: starts in mode 0, ends in mode K-1 and uses
     only transitions that ``feasibility: (K, K)`` marks 0."""
-    n, t = modes.shape
-    lengths = np.full(n, t) if lengths is None else np.asarray(lengths)
-    feasible = feasibility[modes[:, :-1], modes[:, 1:]] == 0
-    valid = np.arange(t - 1)[None, :] < (lengths - 1)[:, None]
-    last = modes[np.arange(n), lengths - 1]
-    return (modes[:, 0] == 0) & (last == feasibility.shape[0] - 1) & (feasible | ~valid).all(axis=1)
+    return plan_success(modes, feasibility == 0, lengths)
 
 
 def label_accuracy(modes: np.ndarray, success: np.ndarray, feasibility: np.ndarray,

@@ -8,7 +8,6 @@ the worst finite entry ``-(K - 2)``, so it is penalised at least as much as any 
 
 from __future__ import annotations
 
-import json
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from modeground.errors import InputError
+from modeground.io import read_json, write_json_atomic
 
 
 @dataclass(frozen=True)
@@ -148,14 +148,10 @@ class TaskSpec:
         return spec
 
     def save(self, path: str | Path) -> None:
-        from modeground.io import write_json_atomic
-
         write_json_atomic(path, self.to_dict())
 
     @classmethod
     def load(cls, path: str | Path) -> TaskSpec:
-        from modeground.io import read_json
-
         return cls.from_dict(read_json(path), source=str(path))
 
 
@@ -173,3 +169,17 @@ def shortest_paths(num_modes: int, edges: set[tuple[int, int]]) -> np.ndarray:
                     dist[start, b] = dist[start, a] + 1
                     queue.append(b)
     return dist
+
+
+def plan_success(modes: np.ndarray, allowed: np.ndarray, lengths: np.ndarray | None = None) -> np.ndarray:
+    """``modes: (N, T) int`` -> ``(N,) bool``: starts in mode 0, ends in mode K-1 and takes
+    only transitions that ``allowed: (K, K) bool`` permits (the diagonal counts as allowed);
+    ``lengths: (N,)`` valid steps per trajectory, the rest is padding."""
+    n, t = modes.shape
+    lengths = np.full(n, t) if lengths is None else np.asarray(lengths)
+    allowed = allowed | np.eye(len(allowed), dtype=bool)
+    ok = allowed[modes[:, :-1], modes[:, 1:]]
+    valid = np.arange(t - 1)[None, :] < (lengths - 1)[:, None]
+    last = modes[np.arange(n), lengths - 1]
+    return (modes[:, 0] == 0) & (last == len(allowed) - 1) & (ok | ~valid).all(axis=1)
+

@@ -15,7 +15,7 @@ from shapely.geometry import Polygon
 
 from modeground.errors import InputError
 from modeground.io import read_json, write_json_atomic
-from modeground.spec import TaskSpec
+from modeground.spec import TaskSpec, plan_success
 
 # Neighbouring polygons in the authors' tasks share edges only up to float error.
 OVERLAP_TOLERANCE = 1e-6
@@ -159,10 +159,6 @@ def validate_polygons(polygons: list[np.ndarray], fail) -> None:
 def sequence_success(modes: np.ndarray, goal_mode: int, lengths: np.ndarray | None = None) -> np.ndarray:
     """``modes: (N, T) int`` -> ``(N,) bool``: starts in 0, ends in ``goal_mode``, and every
     change is k -> k+1, k -> k-1 or polygon -> 0."""
-    n, t = modes.shape
-    lengths = np.full(n, t) if lengths is None else np.asarray(lengths)
-    a, b = modes[:, :-1], modes[:, 1:]
-    allowed = (a == b) | (b == a + 1) | (b == a - 1) | (b == 0)
-    valid = np.arange(t - 1)[None, :] < (lengths - 1)[:, None]
-    last = modes[np.arange(n), lengths - 1]
-    return (modes[:, 0] == 0) & (last == goal_mode) & (allowed | ~valid).all(axis=1)
+    k = np.arange(goal_mode + 1)
+    a, b = k[:, None], k[None, :]
+    return plan_success(modes, (b == a + 1) | (b == a - 1) | (b == 0), lengths)

@@ -1,10 +1,11 @@
 """Training the grounding classifier from success-labelled trajectories.
 
 Two phases, chosen by measurement on the authors' released tasks (README, "Training"):
-1. *Race*: ``hypotheses`` independent MLPs train together for ``race_epochs``; some fall
-   into a local minimum that leaves failures unexplained (full-data loss stuck near -0.86
-   instead of -1), which shows early.  The one with the lowest training loss is kept —
-   a training signal only, never the ground truth.
+1. *Race*: ``hypotheses`` independent MLPs train together for ``race_epochs``; many fall
+   into a local minimum in which an intermediate mode has no region left (successful
+   replays then jump over it, full-data loss near -0.89 instead of -1), which shows early.
+   The one with the lowest training loss is kept — a training signal only, never the
+   ground truth.
 2. *Refine*: the kept hypothesis trains alone (its Adam moments carried over) with a
    cosine learning-rate decay to ``epochs``.
 
