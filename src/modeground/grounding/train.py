@@ -19,7 +19,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -28,6 +28,7 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from modeground.data import TrajectorySet
+from modeground.evaluate import predicted_success
 from modeground.grounding.losses import LossWeights, total_loss
 from modeground.grounding.model import ClassifierConfig, ModeClassifier
 from modeground.io import atomic_path, write_json_atomic
@@ -36,14 +37,19 @@ from modeground.io import atomic_path, write_json_atomic
 @dataclass(frozen=True)
 class TrainConfig:
     hidden: tuple[int, ...] = (64, 64)
+    fourier_features: int = 0
+    fourier_scale: float = 1.0
     hypotheses: int = 6
     race_epochs: int = 30
     epochs: int = 300
     batch_size: int = 100
     lr: float = 1e-2
+    adam_beta2: float = 0.999
     warmup_epochs: int = 10
     final_lr_fraction: float = 0.01
     weights: LossWeights = field(default_factory=lambda: LossWeights(success=10.0, failure=1.0, init_final=1.0))
+    success_weight_start: float | None = None
+    anneal_epochs: int = 100
     checkpoint_every: int = 25
     seed: int = 0
 
@@ -78,6 +84,16 @@ class _Batchable:
                           self.lengths[index], weights)
 
 
+def loss_weights(config: TrainConfig, epoch: float) -> LossWeights:
+    """The success weight falls geometrically from ``success_weight_start`` to its final
+    value over ``anneal_epochs``."""
+    if config.success_weight_start is None:
+        return config.weights
+    progress = min(epoch / max(1, config.anneal_epochs), 1.0)
+    start, end = config.success_weight_start, config.weights.success
+    return replace(config.weights, success=start * (end / start) ** progress)
+
+
 def learning_rate(config: TrainConfig, epoch: float) -> float:
     """Linear warm-up, constant through the race, then cosine decay to the final fraction."""
     if epoch < config.warmup_epochs:
@@ -101,10 +117,11 @@ class Trainer:
         self.workdir = Path(workdir) if workdir else None
         model_config = ClassifierConfig(input_dim=data.states.shape[2], num_modes=feasibility.shape[0],
                                         hidden=config.hidden, heads=config.hypotheses,
+                                        fourier_features=config.fourier_features, fourier_scale=config.fourier_scale,
                                         feature_names=tuple(data.feature_names))
         self.model = ModeClassifier(model_config, seed=config.seed).to(self.device)
         self.model.set_normalization(data.states[data.mask])
-        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.lr)
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.lr, betas=(0.9, config.adam_beta2))
         self.generator = torch.Generator().manual_seed(config.seed)
         self.epoch = 0
         self.kept_head: int | None = None
@@ -137,7 +154,8 @@ class Trainer:
             for group in self.optimizer.param_groups:
                 group["lr"] = learning_rate(self.config, self.epoch + step / steps)
             index = order[step * self.config.batch_size:(step + 1) * self.config.batch_size]
-            loss = self.data.losses(self.model, self.feasibility, self.config.weights, index)["total"].sum()
+            weights = loss_weights(self.config, self.epoch + step / steps)
+            loss = self.data.losses(self.model, self.feasibility, weights, index)["total"].sum()
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             self.optimizer.step()
@@ -155,13 +173,31 @@ class Trainer:
                 out.setdefault(key, []).append(value.cpu().numpy() * share)
         return {k: np.sum(v, axis=0) for k, v in out.items()}
 
+    @torch.no_grad()
+    def label_accuracy(self) -> np.ndarray:
+        """``(H,)``: how often each hypothesis's hard mode sequence, judged by the
+        feasibility matrix, agrees with the trajectories' success labels."""
+        feasibility = self.feasibility.cpu().numpy()
+        lengths = self.data.lengths.cpu().numpy()
+        labels = self.data.success.cpu().numpy()
+        correct = np.zeros(self.model.config.heads)
+        for start in range(0, len(self.data.states), 1000):
+            modes = self.model(self.data.states[start:start + 1000]).argmax(-1).cpu().numpy()
+            for h in range(len(correct)):
+                hit = predicted_success(modes[h], feasibility, lengths[start:start + 1000]) == labels[start:start + 1000]
+                correct[h] += hit.sum()
+        return correct / len(labels)
+
     def _keep_best(self) -> None:
+        """Keeps the hypothesis that best predicts the training labels (lowest loss on ties)."""
         losses = self.full_losses()
-        best = int(np.argmin(losses["total"]))
-        self.history.append({"epoch": self.epoch, "race_losses": losses["total"].tolist(), "kept": best})
+        accuracy = self.label_accuracy()
+        best = int(np.lexsort((losses["total"], -accuracy))[0])
+        self.history.append({"epoch": self.epoch, "race_losses": losses["total"].tolist(),
+                             "race_label_accuracy": accuracy.tolist(), "kept": best})
         state = self.optimizer.state_dict()["state"]
         self.model = self.model.keep_head(best).to(self.device)
-        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=self.config.lr)
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=self.config.lr, betas=(0.9, self.config.adam_beta2))
         self.optimizer.load_state_dict({
             "state": {i: {k: (v[best:best + 1].clone() if v.dim() > 0 else v.clone()) for k, v in s.items()}
                       for i, s in state.items()},
@@ -191,7 +227,7 @@ class Trainer:
         tensors = load_file(str(self.workdir / "train_state.safetensors"))
         if meta["kept_head"] is not None:
             self.model = self.model.keep_head(0).to(self.device)
-            self.optimizer = torch.optim.Adam(self.model.parameters(), lr=self.config.lr)
+            self.optimizer = torch.optim.Adam(self.model.parameters(), lr=self.config.lr, betas=(0.9, self.config.adam_beta2))
         self.model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
         state: dict = {}
         for key, value in tensors.items():
