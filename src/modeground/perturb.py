@@ -2,7 +2,7 @@
 
 Two end-effector perturbations, both vectorised over replays:
 - ``detour`` (the paper): pick X before Y on a demo, Z uniform in the state space, and
-  replace the segment X..Y by X -> Z -> Y; the replay is resampled by arc length to T.
+  replace the segment X..Y by X -> Z -> Y within the same steps.
 - ``impulse`` (the authors' code): push the replay toward a random target Z with a
   Gaussian bump in time, ``s'_t = s_t + w_t (Z - s_t)``, ``w_t = a exp(-(t - t0)^2 / 2 w^2)``,
   tapered to zero at both ends so the start and final states stay as demonstrated.
@@ -16,28 +16,35 @@ from typing import Callable, Literal
 import numpy as np
 
 from modeground.data import TrajectorySet
-from modeground.envs.polygon_demos import resample_paths
 
 Kind = Literal["detour", "impulse", "mixed"]
 KINDS = ("detour", "impulse", "mixed")
 
 
 def perturb_detour(demos: np.ndarray, rng: np.random.Generator, n: int, bounds: np.ndarray) -> np.ndarray:
-    """``demos: (M, T, D)`` -> ``(n, T, D)`` replays with one X-Z-Y detour each."""
+    """``demos: (M, T, D)`` -> ``(n, T, D)`` replays with one X-Z-Y detour each.
+
+    The replay keeps the demo's clock: the steps between X and Y now follow X -> Z -> Y,
+    equally spaced along it, so a short X..Y span with a far Z makes long jumps.  Such
+    jumps test direct transitions between distant states, which is what pins the mode
+    boundaries of a fully actuated system (paper Fig. 3b)."""
     m, t, d = demos.shape
     source = demos[rng.integers(m, size=n)]
-    x = rng.integers(0, t - 1, size=n)
-    y = np.minimum(x + 1 + rng.integers(0, t - 1, size=n) // 2, t - 1)  # Y after X, often nearby
+    x = rng.integers(0, t - 2, size=n)
+    y = x + 2 + (rng.random(n) * (t - 2 - x)).astype(int)  # uniform in x+2 .. T-1: a step lands inside
     z = rng.uniform(bounds[:, 0], bounds[:, 1], size=(n, d))
-    # Polyline vertices: demo[0..x], Z, demo[y..T-1]; at most T+1 of them.
-    k = np.arange(t + 1)[None, :]
-    tail_index = np.clip(y[:, None] + (k - x[:, None] - 2), 0, t - 1)
-    head = np.take_along_axis(source, np.minimum(k, t - 1)[..., None].repeat(d, -1), axis=1)
-    tail = np.take_along_axis(source, tail_index[..., None].repeat(d, -1), axis=1)
-    vertices = np.where((k <= x[:, None])[..., None], head, tail)
-    vertices[np.arange(n), x + 1] = z
-    counts = x + 2 + (t - y)
-    return resample_paths(vertices, counts, t).astype(np.float32)
+    rows = np.arange(n)
+    start, end = source[rows, x], source[rows, y]
+    first, second = np.linalg.norm(z - start, axis=1), np.linalg.norm(end - z, axis=1)
+    share = first / np.maximum(first + second, 1e-12)  # where Z falls on the X-Z-Y path, in [0, 1]
+    steps = np.arange(t)[None, :]
+    u = np.clip((steps - x[:, None]) / (y - x)[:, None], 0.0, 1.0)  # progress X -> Y, (n, T)
+    to_z = np.clip(u / np.maximum(share[:, None], 1e-12), 0.0, 1.0)[..., None]
+    from_z = np.clip((u - share[:, None]) / np.maximum(1 - share[:, None], 1e-12), 0.0, 1.0)[..., None]
+    path = np.where((u <= share[:, None])[..., None], start[:, None] + to_z * (z - start)[:, None],
+                    z[:, None] + from_z * (end - z)[:, None])
+    inside = ((steps >= x[:, None]) & (steps <= y[:, None]))[..., None]
+    return np.where(inside, path, source).astype(np.float32)
 
 
 def perturb_impulse(demos: np.ndarray, rng: np.random.Generator, n: int, bounds: np.ndarray) -> np.ndarray:

@@ -6,7 +6,6 @@ from dataclasses import replace
 
 from modeground.data import TrajectorySet
 from modeground.errors import InputError
-from modeground.grounding.losses import LossWeights
 from modeground.grounding.train import TrainConfig
 from modeground.spec import TaskSpec
 
@@ -28,6 +27,6 @@ def ablate(name: str | None, spec: TaskSpec, data: TrajectorySet,
     if name == "wrong_feasibility":  # the plan misses one mode
         return spec.with_modes_dropped(1), data, config
     if name == "no_prediction_losses":  # init/final cross-entropy only
-        weights = LossWeights(success=0.0, failure=0.0, init_final=config.weights.init_final)
-        return spec, data, replace(config, weights=weights)
+        weights = replace(config.weights, success=0.0, failure=0.0)
+        return spec, data, replace(config, weights=weights, success_weight_start=None)
     return spec, data, config

@@ -14,13 +14,13 @@ import torch
 
 @dataclass(frozen=True)
 class LossWeights:
-    """lambda_s, lambda_f, lambda_i of Eq. 2 (the authors' code: 1000 / 1 / 10)."""
+    """lambda_s, lambda_f, lambda_i of Eq. 2 (the authors' code: 1000 / 1 / 10), and the
+    weight of the initial-mode prior."""
 
     success: float = 1000.0
     failure: float = 1.0
     init_final: float = 10.0
-    explanation: float = 0.0  # not in the paper: see explain.py
-    initial_mode_prior: float = 0.0  # not in the paper: see total_loss
+    initial_mode_prior: float = 0.0  # not in the paper: see initial_mode_prior()
 
 
 def transition_scores(beliefs: torch.Tensor, feasibility: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -53,11 +53,13 @@ def init_final_loss(log_beliefs: torch.Tensor, lengths: torch.Tensor) -> torch.T
     return -(first.mean(-1) + last.mean(-1))
 
 
-def explanation_loss(log_beliefs: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
-    """Cross-entropy against explanation paths ``targets: (H, N, T)`` (-1: padding)."""
-    valid = targets >= 0
-    picked = log_beliefs.gather(-1, targets.clamp_min(0)[..., None]).squeeze(-1)
-    return -(picked * valid).sum(dim=(1, 2)) / valid.sum(dim=(1, 2)).clamp_min(1)
+def initial_mode_prior(logits: torch.Tensor) -> torch.Tensor:
+    """Mean belief in any mode but the first, ``logits: (H, P, K)`` -> ``(H,)``.
+
+    Not in the paper: a tie-breaker among groundings that explain the labels equally well.
+    Evaluated on points spread over the state space, it leaves states that no label
+    constrains in the initial mode instead of letting a later mode spill over them."""
+    return (1.0 - torch.softmax(logits, dim=-1)[..., 0]).mean(-1)
 
 
 def total_loss(logits: torch.Tensor, feasibility: torch.Tensor, mask: torch.Tensor, success: torch.Tensor,
@@ -72,20 +74,4 @@ def total_loss(logits: torch.Tensor, feasibility: torch.Tensor, mask: torch.Tens
     }
     terms["total"] = (weights.success * terms["succ"] + weights.failure * terms["fail"]
                       + weights.init_final * terms["init_final"])
-    if weights.initial_mode_prior:
-        # A tie-breaker among groundings that explain the labels equally well: states no
-        # label constrains stay in the initial mode (free space), instead of a later
-        # mode spilling over them where nothing contradicts it.
-        valid = mask.to(logits.dtype)
-        later = 1.0 - log_beliefs[..., 0].exp()
-        terms["prior"] = (later * valid).sum(dim=(1, 2)) / valid.sum()
-        terms["total"] = terms["total"] + weights.initial_mode_prior * terms["prior"]
-    if weights.explanation:
-        from modeground.grounding.explain import explain
-
-        h, n, t, k = logits.shape
-        targets = explain(log_beliefs.detach().reshape(h * n, t, k), feasibility == 0, success.repeat(h),
-                          lengths.repeat(h)).reshape(h, n, t)
-        terms["explain"] = explanation_loss(log_beliefs, targets)
-        terms["total"] = terms["total"] + weights.explanation * terms["explain"]
     return terms

@@ -27,8 +27,6 @@ class ClassifierConfig:
     num_modes: int
     hidden: tuple[int, ...] = (64, 64)
     heads: int = 1
-    fourier_features: int = 0
-    fourier_scale: float = 1.0
     feature_names: tuple[str, ...] = ()
 
 
@@ -38,11 +36,8 @@ class ModeClassifier(nn.Module):
     def __init__(self, config: ClassifierConfig, seed: int = 0):
         super().__init__()
         self.config = config
+        sizes = (config.input_dim, *config.hidden, config.num_modes)
         generator = torch.Generator().manual_seed(seed)
-        width = 2 * config.fourier_features if config.fourier_features else config.input_dim
-        sizes = (width, *config.hidden, config.num_modes)
-        frequencies = torch.randn(config.heads, config.input_dim, config.fourier_features, generator=generator)
-        self.register_buffer("frequencies", frequencies * config.fourier_scale)
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
         for fan_in, fan_out in zip(sizes[:-1], sizes[1:]):
@@ -64,9 +59,6 @@ class ModeClassifier(nn.Module):
         lead = states.shape[:-1]
         x = ((states - self.input_mean) / self.input_scale).reshape(1, -1, states.shape[-1])
         x = x.expand(self.config.heads, -1, -1)
-        if self.config.fourier_features:
-            projected = torch.bmm(x, self.frequencies)
-            x = torch.cat([torch.sin(projected), torch.cos(projected)], dim=-1)
         last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases)):
             x = torch.baddbmm(b, x, w)
@@ -86,7 +78,6 @@ class ModeClassifier(nn.Module):
                 dst.copy_(src[head : head + 1])
             for dst, src in zip(single.biases, self.biases):
                 dst.copy_(src[head : head + 1])
-            single.frequencies.copy_(self.frequencies[head : head + 1])
             single.input_mean.copy_(self.input_mean)
             single.input_scale.copy_(self.input_scale)
         return single

@@ -1,17 +1,23 @@
 """Training the grounding classifier from success-labelled trajectories.
 
-Two phases, chosen by measurement on the authors' released tasks (README, "Training"):
-1. *Race*: ``hypotheses`` independent MLPs train together for ``race_epochs``; many fall
-   into a local minimum in which an intermediate mode has no region left (successful
-   replays then jump over it, full-data loss near -0.89 instead of -1), which shows early.
-   The one with the lowest training loss is kept — a training signal only, never the
-   ground truth.
-2. *Refine*: the kept hypothesis trains alone (its Adam moments carried over) with a
-   cosine learning-rate decay to ``epochs``.
+What the paper leaves open, chosen by measurement (README, "Training"):
+- *Success weight ramp.*  L_succ averages over the T-1 steps, so with a small lambda_s a
+  grounding that drops an intermediate mode (successes then jump over it once, costing
+  lambda_s / (T-1)) beats the truth; with a large one from the start, the early, nearly
+  linear network freezes into parallel bands that leave failures unexplained.  lambda_s
+  therefore rises geometrically from ``success_weight_start`` to ``weights.success``
+  over ``anneal_epochs``.
+- *Race.*  ``hypotheses`` independent MLPs train together for ``race_epochs``; the one
+  whose hard mode sequences best predict the training success labels is kept (lowest
+  loss on ties) — training signals only, never the ground truth — and trains alone
+  (its Adam moments carried over) with a cosine learning-rate decay to ``epochs``.
+- *Initial-mode prior* (``weights.initial_mode_prior``): see ``losses.initial_mode_prior``;
+  evaluated on points drawn uniformly from the box the training states span.
+- Mini-batches of trajectories: on a CPU the same wall time buys ~10x the updates of
+  full-batch training.
 
-Mini-batches of trajectories beat full batch on a CPU: the same wall time buys ~10x the
-updates.  State is checkpointed every ``checkpoint_every`` epochs; ``resume=True``
-continues from it and ends with the same weights as an uninterrupted run.
+State is checkpointed every ``checkpoint_every`` epochs; ``resume=True`` continues from it
+and ends with the same weights as an uninterrupted run.
 """
 
 from __future__ import annotations
@@ -29,7 +35,7 @@ from safetensors.torch import load_file, save_file
 
 from modeground.data import TrajectorySet
 from modeground.evaluate import predicted_success
-from modeground.grounding.losses import LossWeights, total_loss
+from modeground.grounding.losses import LossWeights, initial_mode_prior, total_loss
 from modeground.grounding.model import ClassifierConfig, ModeClassifier
 from modeground.io import atomic_path, write_json_atomic
 
@@ -37,19 +43,18 @@ from modeground.io import atomic_path, write_json_atomic
 @dataclass(frozen=True)
 class TrainConfig:
     hidden: tuple[int, ...] = (64, 64)
-    fourier_features: int = 0
-    fourier_scale: float = 1.0
-    hypotheses: int = 6
-    race_epochs: int = 30
+    hypotheses: int = 4
+    race_epochs: int = 50
     epochs: int = 300
     batch_size: int = 100
     lr: float = 1e-2
-    adam_beta2: float = 0.999
     warmup_epochs: int = 10
     final_lr_fraction: float = 0.01
-    weights: LossWeights = field(default_factory=lambda: LossWeights(success=10.0, failure=1.0, init_final=1.0))
-    success_weight_start: float | None = None
-    anneal_epochs: int = 100
+    weights: LossWeights = field(default_factory=lambda: LossWeights(
+        success=300.0, failure=1.0, init_final=1.0, initial_mode_prior=0.1))
+    success_weight_start: float | None = 10.0
+    anneal_epochs: int = 40
+    prior_points: int = 1000
     checkpoint_every: int = 25
     seed: int = 0
 
@@ -117,11 +122,12 @@ class Trainer:
         self.workdir = Path(workdir) if workdir else None
         model_config = ClassifierConfig(input_dim=data.states.shape[2], num_modes=feasibility.shape[0],
                                         hidden=config.hidden, heads=config.hypotheses,
-                                        fourier_features=config.fourier_features, fourier_scale=config.fourier_scale,
                                         feature_names=tuple(data.feature_names))
         self.model = ModeClassifier(model_config, seed=config.seed).to(self.device)
         self.model.set_normalization(data.states[data.mask])
-        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.lr, betas=(0.9, config.adam_beta2))
+        valid = torch.from_numpy(data.states[data.mask])
+        self.low, self.high = valid.min(0).values, valid.max(0).values  # the box the prior covers
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.lr)
         self.generator = torch.Generator().manual_seed(config.seed)
         self.epoch = 0
         self.kept_head: int | None = None
@@ -156,6 +162,10 @@ class Trainer:
             index = order[step * self.config.batch_size:(step + 1) * self.config.batch_size]
             weights = loss_weights(self.config, self.epoch + step / steps)
             loss = self.data.losses(self.model, self.feasibility, weights, index)["total"].sum()
+            if weights.initial_mode_prior:
+                points = self.low + (self.high - self.low) * torch.rand(
+                    self.config.prior_points, len(self.low), generator=self.generator).to(self.device)
+                loss = loss + weights.initial_mode_prior * initial_mode_prior(self.model(points)).sum()
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             self.optimizer.step()
@@ -197,7 +207,7 @@ class Trainer:
                              "race_label_accuracy": accuracy.tolist(), "kept": best})
         state = self.optimizer.state_dict()["state"]
         self.model = self.model.keep_head(best).to(self.device)
-        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=self.config.lr, betas=(0.9, self.config.adam_beta2))
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=self.config.lr)
         self.optimizer.load_state_dict({
             "state": {i: {k: (v[best:best + 1].clone() if v.dim() > 0 else v.clone()) for k, v in s.items()}
                       for i, s in state.items()},
@@ -227,7 +237,7 @@ class Trainer:
         tensors = load_file(str(self.workdir / "train_state.safetensors"))
         if meta["kept_head"] is not None:
             self.model = self.model.keep_head(0).to(self.device)
-            self.optimizer = torch.optim.Adam(self.model.parameters(), lr=self.config.lr, betas=(0.9, self.config.adam_beta2))
+            self.optimizer = torch.optim.Adam(self.model.parameters(), lr=self.config.lr)
         self.model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
         state: dict = {}
         for key, value in tensors.items():
