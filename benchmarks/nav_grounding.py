@@ -4,6 +4,7 @@ paper authors' released tasks.  Run on demand, not as a test:
     python benchmarks/nav_grounding.py generated --modes 3 4 5 --seeds 0 1 2 3 4 --out bench/generated.json
     python benchmarks/nav_grounding.py reference --out bench/reference.json
     python benchmarks/nav_grounding.py augment
+    python benchmarks/nav_grounding.py table      # the README's tables
 
 Each row is measured in this process; results are written atomically after every row,
 and rows already in --out are skipped, so an interrupted benchmark resumes.
@@ -90,6 +91,22 @@ def augment_speed(args) -> None:
                   f"(raw success {report.raw_success_fraction:.2f})")
 
 
+def table(args) -> None:
+    """The README's tables, in Markdown, from the files the other commands wrote."""
+    print("| task | overlap | mIoU | train s |\n|---|---|---|---|")
+    for r in _rows(args.reference):
+        print(f"| {r['task']} | {r['mode_overlap']:.3f} | {r['mode_miou']:.3f} | {r['train_seconds']:.0f} |")
+    print("\n| modes | seed | overlap | mIoU | label acc. | train s | run s | peak MB |\n|---|---|---|---|---|---|---|---|")
+    rows = _rows(args.generated)
+    for r in rows:
+        print(f"| {r['modes']} | {r['seed']} | {r['mode_overlap']:.3f} | {r['mode_miou']:.3f} | {r['label_accuracy']:.3f} "
+              f"| {r['train_seconds']:.0f} | {r['run_seconds']:.0f} | {r['peak_memory_mb']:.0f} |")
+    for modes in sorted({r["modes"] for r in rows}):
+        sel = [r for r in rows if r["modes"] == modes]
+        print(f"| {modes} | median | {statistics.median(r['mode_overlap'] for r in sel):.3f} "
+              f"| {statistics.median(r['mode_miou'] for r in sel):.3f} | | | | |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="what", required=True)
@@ -100,8 +117,11 @@ def main() -> None:
     r = sub.add_parser("reference")
     r.add_argument("--out", type=Path, default=Path("bench/reference.json"))
     sub.add_parser("augment")
+    t = sub.add_parser("table")
+    t.add_argument("--reference", type=Path, default=Path("bench/reference.json"))
+    t.add_argument("--generated", type=Path, default=Path("bench/generated.json"))
     args = parser.parse_args()
-    {"generated": generated, "reference": reference, "augment": augment_speed}[args.what](args)
+    {"generated": generated, "reference": reference, "augment": augment_speed, "table": table}[args.what](args)
 
 
 if __name__ == "__main__":

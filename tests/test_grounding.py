@@ -5,7 +5,8 @@ import torch
 from modeground.envs.polygon_demos import scripted_demos
 from modeground.evaluate import label_accuracy, mode_miou, mode_overlap, predicted_success, segment_boundaries
 from modeground.grounding.model import ClassifierConfig, ModeClassifier
-from modeground.grounding.train import TrainConfig, Trainer, learning_rate, train_classifier
+from modeground.grounding.losses import LossWeights, initial_mode_prior
+from modeground.grounding.train import TrainConfig, Trainer, learning_rate, loss_weights, train_classifier
 from modeground.perturb import augment
 
 
@@ -98,3 +99,17 @@ def test_kmeans_baseline_orders_clusters_by_time(small_problem):
     mean_time = [time[modes == k].mean() for k in range(3)]
     assert mean_time == sorted(mean_time)
     assert (modes[:, -1] == 2).all()  # every demo ends in the goal polygon, the latest cluster
+
+
+def test_success_weight_ramp_is_geometric():
+    config = TrainConfig(weights=LossWeights(success=1000.0, failure=2.0), success_weight_start=10.0, anneal_epochs=20)
+    assert loss_weights(config, 0).success == pytest.approx(10.0)
+    assert loss_weights(config, 10).success == pytest.approx(100.0)
+    assert loss_weights(config, 20).success == pytest.approx(1000.0) == loss_weights(config, 50).success
+    assert loss_weights(config, 10).failure == 2.0
+    assert loss_weights(TrainConfig(success_weight_start=None), 0) == TrainConfig().weights
+
+
+def test_initial_mode_prior_counts_belief_outside_mode_zero():
+    logits = torch.log(torch.tensor([[[0.7, 0.2, 0.1], [0.1, 0.1, 0.8]], [[1.0, 1e-9, 1e-9], [1.0, 1e-9, 1e-9]]]))
+    assert initial_mode_prior(logits).tolist() == pytest.approx([(0.3 + 0.9) / 2, 0.0], abs=1e-6)

@@ -58,13 +58,6 @@ class TrainConfig:
     checkpoint_every: int = 25
     seed: int = 0
 
-    @classmethod
-    def from_dict(cls, data: dict) -> TrainConfig:
-        data = dict(data)
-        data["hidden"] = tuple(data.get("hidden", cls.hidden))
-        data["weights"] = LossWeights(**data.get("weights", {}))
-        return cls(**data)
-
 
 def pick_device() -> torch.device:
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
