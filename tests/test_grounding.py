@@ -113,3 +113,15 @@ def test_success_weight_ramp_is_geometric():
 def test_initial_mode_prior_counts_belief_outside_mode_zero():
     logits = torch.log(torch.tensor([[[0.7, 0.2, 0.1], [0.1, 0.1, 0.8]], [[1.0, 1e-9, 1e-9], [1.0, 1e-9, 1e-9]]]))
     assert initial_mode_prior(logits).tolist() == pytest.approx([(0.3 + 0.9) / 2, 0.0], abs=1e-6)
+
+
+def test_resume_with_other_settings_is_refused(small_problem, tmp_path):
+    from dataclasses import replace
+
+    from modeground.errors import InputError
+
+    task, _, data = small_problem
+    config = TrainConfig(hypotheses=1, race_epochs=1, epochs=2, checkpoint_every=1)
+    Trainer(data, task.spec().feasibility_matrix(), config, workdir=tmp_path).run()
+    with pytest.raises(InputError, match="other settings"):
+        Trainer(data, task.spec().feasibility_matrix(), replace(config, lr=0.5), workdir=tmp_path).run(resume=True)

@@ -118,7 +118,7 @@ def train(task: Optional[Path] = typer.Option(None, help="nav task file; the spe
           spec: Optional[Path] = typer.Option(None, help="task spec file; overrides the one implied by --task"),
           ablation: Optional[str] = typer.Option(None, help="no_counterfactual | wrong_feasibility | no_prediction_losses | kmeans"),
           seed: int = typer.Option(0), epochs: Optional[int] = typer.Option(None, help="training epochs (default 300)"),
-          hypotheses: Optional[int] = typer.Option(None, help="hypotheses raced at the start (default 6)"),
+          hypotheses: Optional[int] = typer.Option(None, help="hypotheses raced at the start (default 8)"),
           resume: bool = typer.Option(False, help="continue an interrupted run in --out"),
           out: Path = typer.Option(..., help="model directory to write")) -> None:
     """Train the grounding classifier."""

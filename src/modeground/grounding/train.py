@@ -34,6 +34,7 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from modeground.data import TrajectorySet
+from modeground.errors import InputError
 from modeground.evaluate import predicted_success
 from modeground.grounding.losses import LossWeights, initial_mode_prior, total_loss
 from modeground.grounding.model import ClassifierConfig, ModeClassifier
@@ -43,8 +44,8 @@ from modeground.io import atomic_path, write_json_atomic
 @dataclass(frozen=True)
 class TrainConfig:
     hidden: tuple[int, ...] = (64, 64)
-    hypotheses: int = 4
-    race_epochs: int = 50
+    hypotheses: int = 8
+    race_epochs: int = 40
     epochs: int = 300
     batch_size: int = 100
     lr: float = 1e-2
@@ -225,8 +226,8 @@ class Trainer:
     def _load_state(self) -> None:
         meta = json.loads((self.workdir / "train_state.json").read_text())
         if meta["config"] != json.loads(json.dumps(asdict(self.config))):
-            raise ValueError(f"{self.workdir}: the saved training state was made with other settings; "
-                             "rerun without --resume or with the same settings")
+            raise InputError("the saved training state was made with other settings; "
+                             "rerun without --resume or with the same settings", str(self.workdir))
         tensors = load_file(str(self.workdir / "train_state.safetensors"))
         if meta["kept_head"] is not None:
             self.model = self.model.keep_head(0).to(self.device)
