@@ -156,9 +156,14 @@ def validate_polygons(polygons: list[np.ndarray], fail) -> None:
             fail(f"fields 'polygons[{i}]' and 'polygons[{i + 1}]' share no edge; consecutive polygons must be connected")
 
 
+def allowed_transitions(num_modes: int) -> np.ndarray:
+    """``(K, K) bool``: the contract's rule, staying, k -> k+1, k -> k-1 or polygon -> 0."""
+    k = np.arange(num_modes)
+    a, b = k[:, None], k[None, :]
+    return (a == b) | (b == a + 1) | (b == a - 1) | (b == 0)
+
+
 def sequence_success(modes: np.ndarray, goal_mode: int, lengths: np.ndarray | None = None) -> np.ndarray:
     """``modes: (N, T) int`` -> ``(N,) bool``: starts in 0, ends in ``goal_mode``, and every
-    change is k -> k+1, k -> k-1 or polygon -> 0."""
-    k = np.arange(goal_mode + 1)
-    a, b = k[:, None], k[None, :]
-    return plan_success(modes, (b == a + 1) | (b == a - 1) | (b == 0), lengths)
+    change is one that :func:`allowed_transitions` permits."""
+    return plan_success(modes, allowed_transitions(goal_mode + 1), lengths)

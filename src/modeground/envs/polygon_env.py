@@ -5,7 +5,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from modeground.envs.polygon import PolygonTask
+from modeground.envs.polygon import PolygonTask, allowed_transitions
 
 MAX_STEP = 0.1
 
@@ -22,6 +22,7 @@ class PolygonNavEnv(gym.Env):
     def __init__(self, task: PolygonTask, max_steps: int = 500):
         self.task = task
         self.max_steps = max_steps
+        self._allowed = allowed_transitions(task.num_modes)
         low, high = task.bounds[:, 0].astype(np.float32), task.bounds[:, 1].astype(np.float32)
         self.observation_space = gym.spaces.Box(low, high, dtype=np.float32)
         self.action_space = gym.spaces.Box(-MAX_STEP, MAX_STEP, shape=(2,), dtype=np.float32)
@@ -47,7 +48,7 @@ class PolygonNavEnv(gym.Env):
         low, high = self.observation_space.low, self.observation_space.high
         self._position = np.clip(self._position + action, low, high).astype(np.float32)
         mode = int(self.task.true_modes(self._position))
-        valid = mode == self._mode or mode in (self._mode + 1, self._mode - 1, 0)
+        valid = bool(self._allowed[self._mode, mode])
         self._mode = mode
         self._steps += 1
         reached = valid and mode == self.task.goal_mode

@@ -10,7 +10,6 @@ from modeground.grounding.train import TrainConfig
 from modeground.spec import TaskSpec
 
 ABLATIONS = ("no_counterfactual", "wrong_feasibility", "no_prediction_losses", "kmeans")
-LEARNED_ABLATIONS = ABLATIONS[:3]
 
 
 def check_ablation(name: str | None) -> None:

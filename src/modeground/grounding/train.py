@@ -84,8 +84,8 @@ class _Batchable:
 
 
 def loss_weights(config: TrainConfig, epoch: float) -> LossWeights:
-    """The success weight falls geometrically from ``success_weight_start`` to its final
-    value over ``anneal_epochs``."""
+    """The success weight rises (or falls) geometrically from ``success_weight_start`` to
+    ``weights.success`` over ``anneal_epochs``; the other weights stay as configured."""
     if config.success_weight_start is None:
         return config.weights
     progress = min(epoch / max(1, config.anneal_epochs), 1.0)
@@ -118,9 +118,9 @@ class Trainer:
                                         hidden=config.hidden, heads=config.hypotheses,
                                         feature_names=tuple(data.feature_names))
         self.model = ModeClassifier(model_config, seed=config.seed).to(self.device)
-        self.model.set_normalization(data.states[data.mask])
-        valid = torch.from_numpy(data.states[data.mask])
-        self.low, self.high = valid.min(0).values, valid.max(0).values  # the box the prior covers
+        valid = data.states[data.mask]
+        self.model.set_normalization(valid)
+        self.low, self.high = torch.from_numpy(valid.min(0)), torch.from_numpy(valid.max(0))  # the prior's box
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.lr)
         self.generator = torch.Generator().manual_seed(config.seed)
         self.epoch = 0
