@@ -1,4 +1,4 @@
-"""The one error type for bad user input: the CLI prints its message and exits with 2."""
+"""The error types the CLI turns into one sentence: bad input exits with 2, a failed LLM call with 1."""
 
 
 class InputError(ValueError):
@@ -8,3 +8,8 @@ class InputError(ValueError):
     def __init__(self, message: str, source: str | None = None):
         self.source = source
         super().__init__(f"{source}: {message}" if source else message)
+
+
+class LLMError(RuntimeError):
+    """An LLM endpoint failed (unreachable, timed out, refused) or never gave a usable
+    plan; the message says which endpoint and why, and never holds an API key."""
