@@ -11,7 +11,7 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from modeground.errors import InputError
+from modeground.errors import InputError, LLMError
 
 app = typer.Typer(help="GLiDE: ground language plans in demonstrations through counterfactual perturbations.",
                   no_args_is_help=True, add_completion=False)
@@ -29,6 +29,9 @@ def _user_errors():
     except InputError as err:
         console.print(f"[red]error:[/red] {err}", highlight=False)
         raise typer.Exit(2)
+    except LLMError as err:
+        console.print(f"[red]error:[/red] {err}", highlight=False)
+        raise typer.Exit(1)
 
 
 @contextmanager
@@ -160,15 +163,71 @@ def evaluate(task: Path = typer.Option(..., help="nav task file (ground truth)")
     print(json.dumps({k: round(v, 4) for k, v in result.items()}))
 
 
+_BACKEND_HELP = "recorded | openai (any OpenAI-compatible endpoint) | anthropic"
+_MODEL_HELP = "model name (default: gpt-4o for openai, claude-sonnet-4-5 for anthropic)"
+_BASE_URL_HELP = "endpoint URL, e.g. http://localhost:11434/v1 (Ollama) or http://localhost:8000/v1 (vLLM)"
+
+
+@app.command()
+def plan(task: str = typer.Argument(..., help="the task in words, e.g. 'move the can from tray 1 to tray 2'"),
+         features: Optional[str] = typer.Option(None, help="available features, comma separated "
+                                                          "(default: the recorded task's list)"),
+         backend: str = typer.Option("recorded", help=_BACKEND_HELP),
+         model: Optional[str] = typer.Option(None, help=_MODEL_HELP),
+         base_url: Optional[str] = typer.Option(None, help=_BASE_URL_HELP),
+         repairs: int = typer.Option(2, help="times a reply that does not parse is sent back with the error"),
+         timeout: float = typer.Option(60.0, help="seconds per request"),
+         retries: int = typer.Option(3, help="HTTP retries on 429, 5xx and timeouts"),
+         cache_dir: Optional[Path] = typer.Option(None, help="reply cache (default ~/.cache/modeground/llm)"),
+         recorded_dir: Optional[Path] = typer.Option(None, help="your own directory of recorded replies"),
+         out: Path = typer.Option(..., help="task spec file to write (JSON)")) -> None:
+    """Ask an LLM for the task's modes, feasible transitions, features and goals."""
+    from modeground.llm.planner import PlannerConfig, plan_task
+    from modeground.llm.recordings import find_recording
+
+    with _user_errors():
+        config = PlannerConfig(backend, model, base_url, repairs, timeout, retries,
+                               str(recorded_dir) if recorded_dir else None, str(cache_dir) if cache_dir else None)
+        backend_ = config.make_backend()
+        names = features.split(",") if features is not None else list(find_recording(task, recorded_dir).features)
+        result = plan_task(task, names, backend_, config.make_cache(), repairs)
+        result.spec.save(out)
+    _print_plan(result, backend_)
+    console.print(f"wrote {out}")
+
+
+def _print_plan(result, backend) -> None:
+    from rich.table import Table
+
+    spec, stdout = result.spec, Console()
+    stdout.print(f"plan for {spec.task!r}\nfrom: {backend.name} ({backend.model}), {result.source}", highlight=False)
+    steps = Table("mode", "name", "description", "goal")
+    for k, mode in enumerate(spec.modes):
+        steps.add_row(str(k), mode.name, mode.description, spec.goals[k] if spec.goals else "-")
+    matrix = Table("from \\ to", *(str(k) for k in range(spec.num_modes)))
+    for k, row in enumerate(spec.feasibility_matrix().astype(int)):
+        matrix.add_row(str(k), *map(str, row))
+    stdout.print(steps, highlight=False)
+    stdout.print("feasibility matrix (0: feasible; -n: skips n modes)", matrix, highlight=False)
+    stdout.print(f"selected features: {', '.join(spec.features)}", highlight=False)
+    stdout.print(f"reversals allowed: {'yes' if spec.allow_reversal else 'no'}", highlight=False)
+    for note in result.notes:
+        stdout.print(f"note: {note}", highlight=False)
+
+
 @run_app.command("nav")
 def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
             modes: Optional[int] = typer.Option(None, help="generate a task with this many modes instead"),
             seed: int = typer.Option(0), ablations: bool = typer.Option(False, help="also run ablations and baselines"),
             epochs: Optional[int] = typer.Option(None), hypotheses: Optional[int] = typer.Option(None),
+            backend: str = typer.Option("recorded", help="who writes the plan: " + _BACKEND_HELP),
+            model: Optional[str] = typer.Option(None, help=_MODEL_HELP),
+            base_url: Optional[str] = typer.Option(None, help=_BASE_URL_HELP),
             resume: bool = typer.Option(False, help="continue an interrupted run in --out"),
             out: Path = typer.Option(..., help="run directory")) -> None:
     """The whole 2D loop: task, demos, perturbations, training, evaluation, plots."""
     from modeground.envs.polygon_generator import generate_task
+    from modeground.llm.planner import PlannerConfig
     from modeground.pipeline import NavRunConfig
     from modeground.pipeline import run_nav as run
 
@@ -179,7 +238,8 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
             raise InputError(f"option '--modes' is {modes}; expected at least 2")
         nav = _load_task(task) if task else generate_task(modes, seed)
         config = NavRunConfig(modes=nav.num_modes, seed=seed, ablations=ablations,
-                              train=_train_config(seed, epochs, hypotheses))
+                              train=_train_config(seed, epochs, hypotheses),
+                              planner=PlannerConfig(backend=backend, model=model, base_url=base_url))
         with _progress("", config.train.epochs) as update:
             results = run(nav, config, out, resume=resume, progress=update)
     summary = {k: results[k] for k in ("mode_overlap", "mode_miou", "label_accuracy", "train_seconds")}

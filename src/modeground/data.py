@@ -38,6 +38,25 @@ class TrajectorySet:
     def subset(self, index) -> TrajectorySet:
         return TrajectorySet(self.states[index], self.success[index], self.lengths[index], self.feature_names)
 
+    def select_features(self, features: tuple[str, ...] | list[str]) -> TrajectorySet:
+        """The columns of ``features``: a name selects the column of that name, or the columns
+        ``name[0]``, ``name[1]``, ... of a vector feature. A set without stored names (the
+        default ``x0, x1, ...``) is returned whole."""
+        if not features or self.feature_names == tuple(f"x{d}" for d in range(self.states.shape[2])):
+            return self
+        columns = []
+        for feature in features:
+            matched = [d for d, name in enumerate(self.feature_names)
+                       if name == feature or name.startswith(f"{feature}[")]
+            if not matched:
+                raise InputError(f"the spec selects the feature {feature!r}, but the trajectories' feature_names "
+                                 f"are {', '.join(self.feature_names)}")
+            columns += [d for d in matched if d not in columns]
+        if columns == list(range(self.states.shape[2])):
+            return self
+        return TrajectorySet(self.states[..., columns], self.success, self.lengths,
+                             tuple(self.feature_names[d] for d in columns))
+
     def save(self, path: str | Path) -> None:
         with atomic_path(path) as tmp:
             with open(tmp, "wb") as f:

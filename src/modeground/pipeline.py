@@ -19,7 +19,7 @@ import numpy as np
 from modeground import __version__
 from modeground.baselines.kmeans import KMeansSegmenter
 from modeground.data import TrajectorySet
-from modeground.envs.polygon import PolygonTask
+from modeground.envs.polygon import FEATURES, PolygonTask
 from modeground.envs.polygon_demos import scripted_demos
 from modeground.errors import InputError
 from modeground.evaluate import label_accuracy, mode_miou, mode_overlap
@@ -27,6 +27,7 @@ from modeground.grounding.ablations import ABLATIONS, ablate
 from modeground.grounding.model import ModeClassifier
 from modeground.grounding.train import TrainConfig, train_classifier
 from modeground.io import write_json_atomic
+from modeground.llm.planner import PlannerConfig, PlanResult, plan_task
 from modeground.perturb import augment
 from modeground.spec import TaskSpec
 
@@ -40,6 +41,7 @@ def fit_grounding(spec: TaskSpec, data: TrajectorySet, config: TrainConfig, out:
                   progress: Callable[[int, dict], None] | None = None) -> tuple[Segmenter, dict]:
     """Trains the classifier (or the k-means baseline) and saves it in ``out``."""
     out = Path(out)
+    data = data.select_features(spec.features)
     if ablation == "kmeans":
         started = time.perf_counter()
         model = KMeansSegmenter(spec.num_modes, config.seed).fit(data.states[data.success])
@@ -95,7 +97,17 @@ class NavRunConfig:
     n_test: int = 500
     perturbation: str = "detour"
     train: TrainConfig = field(default_factory=TrainConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
     ablations: bool = False
+
+
+def plan_nav(task: PolygonTask, planner: PlannerConfig) -> PlanResult:
+    """The nav task's spec through the LLM path (the recorded replies by default)."""
+    result = plan_task(task.description(), FEATURES, planner.make_backend(), planner.make_cache(), planner.repairs)
+    if result.spec.num_modes != task.num_modes:
+        raise InputError(f"the plan has {result.spec.num_modes} steps, but the task has {task.num_modes} modes "
+                         f"(free space and {task.num_modes - 1} polygons)")
+    return result
 
 
 def run_nav(task: PolygonTask, config: NavRunConfig, out: str | Path, resume: bool = False,
@@ -104,11 +116,13 @@ def run_nav(task: PolygonTask, config: NavRunConfig, out: str | Path, resume: bo
     from modeground import plots
 
     out = Path(out)
+    plan = plan_nav(task, config.planner)
+    spec = plan.spec
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / "config.json", {"task": task.to_dict(), **asdict(config)})
     task.save(out / "task.json")
-    spec = task.spec()
     spec.save(out / "spec.json")
+    (out / "plan_reply.txt").write_text(plan.replies[-1])
     started = time.perf_counter()
     demos = scripted_demos(task, config.demos, seed=config.seed)
     demos.save(out / "demos.npz")

@@ -17,6 +17,7 @@ from modeground.errors import InputError
 from modeground.io import read_json, write_json_atomic
 from modeground.spec import TaskSpec, plan_success
 
+FEATURES = ("x", "y")
 # Neighbouring polygons in the authors' tasks share edges only up to float error.
 OVERLAP_TOLERANCE = 1e-6
 EDGE_TOLERANCE = 1e-6
@@ -44,11 +45,16 @@ class PolygonTask:
     def goal_mode(self) -> int:
         return len(self.polygons)
 
+    def description(self) -> str:
+        """The task in words, as an LLM is asked for its plan (and as the recordings know it)."""
+        polygons = ", ".join(str(k) for k in range(1, self.num_modes))
+        return (f"move a point robot from free space through the polygons {polygons} in this order; "
+                "the last polygon is the goal")
+
     def spec(self) -> TaskSpec:
         """The linear plan free space -> polygon 1 -> ... -> goal, reversals allowed."""
         names = ["free_space"] + [f"polygon_{k}" for k in range(1, self.num_modes)]
-        return TaskSpec.chain(self.num_modes, names=names, task="navigate through the polygons in order",
-                              features=("x", "y"))
+        return TaskSpec.chain(self.num_modes, names=names, task=self.description(), features=FEATURES)
 
     # --- ground truth ----------------------------------------------------------------
 

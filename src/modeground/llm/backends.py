@@ -103,7 +103,7 @@ class AnthropicBackend(_LiveBackend):
         turns = [m for m in messages if m["role"] != "system"]
         try:
             response = client.messages.create(model=self.model, max_tokens=self.max_tokens, system=system,
-                                              messages=turns, temperature=0)
+                                              messages=turns)
         except sdk.APIError as err:
             raise self._failure(sdk, err, key) from None
         return "".join(block.text for block in response.content if block.type == "text")

@@ -29,6 +29,10 @@ _TRUE_WORDS = {"true", "yes", "feasible", "1"}
 _FALSE_WORDS = {"false", "no", "infeasible", "0"}
 
 
+class _DictItems(list):
+    """A dict literal's ``(key, value)`` entries in order, duplicates kept."""
+
+
 class ReplyError(InputError):
     """A reply that cannot become a plan; the message quotes the offending part."""
 
@@ -44,7 +48,7 @@ def parse_reply(text: str, available_features: list[str] | tuple[str, ...], task
     notes: list[str] = []
     steps = _parse_plan(_literal(text, "plan"))
     ids = [i for i, _ in steps]
-    transitions, allow_reversal = _parse_feasibility(_literal(text, "feasibility"), steps, notes)
+    transitions, allow_reversal = _parse_feasibility(_literal(text, "feasibility", as_pairs=True), steps, notes)
     features = _parse_features(text, available_features, notes)
     goals = _parse_goals(text, ids, available_features, features, notes)
     _check_reachable(steps, transitions)
@@ -60,7 +64,8 @@ def parse_reply(text: str, available_features: list[str] | tuple[str, ...], task
 def _section(text: str, tag: str) -> str | None:
     """The last non-empty ``<tag>...</tag>``. Without any, an unclosed ``<tag>`` (a reply cut
     short) up to the next tag, if it holds a bracket: prose that merely names a tag does not."""
-    closed = _bodies(rf"<\s*{tag}\s*>(.*?)<\s*/\s*{tag}\s*>", text)
+    opening = rf"<\s*{tag}\s*>"
+    closed = _bodies(rf"{opening}((?:(?!{opening}).)*?)<\s*/\s*{tag}\s*>", text)
     if closed:
         return closed[-1]
     any_tag = rf"<\s*/?\s*(?:{'|'.join(SECTIONS)})\s*>"
@@ -103,7 +108,9 @@ def _literal_source(body: str) -> str | None:
     return None
 
 
-def _literal(text: str, tag: str, required: bool = True):
+def _literal(text: str, tag: str, required: bool = True, as_pairs: bool = False):
+    """The section's literal; ``as_pairs`` returns a top-level dict as its ``(key, value)``
+    list, so that a key given twice is seen rather than silently overwritten."""
     body = _section(text, tag)
     if body is None:
         if required:
@@ -113,13 +120,21 @@ def _literal(text: str, tag: str, required: bool = True):
     try:
         if source is None:
             raise ValueError
-        value = ast.literal_eval(source)
+        node = _unwrapped(ast.parse(source, mode="eval").body)
+        if as_pairs and isinstance(node, ast.Dict):
+            return _DictItems((ast.literal_eval(k), ast.literal_eval(v)) for k, v in zip(node.keys, node.values))
+        return ast.literal_eval(node)
     except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError):
         raise ReplyError(f"the <{tag}> section is not a Python or JSON literal: {_quote(body)}") from None
-    if isinstance(value, dict) and len(value) == 1 and isinstance(next(iter(value.values())), (list, dict)) \
-            and isinstance(next(iter(value)), str) and not _looks_like_id(next(iter(value))):
-        value = next(iter(value.values()))  # {"steps": [...]} as JSON models write it
-    return value
+
+
+def _unwrapped(node: ast.expr) -> ast.expr:
+    """``{"steps": [...]}``, as JSON-minded models write it, becomes ``[...]``."""
+    if isinstance(node, ast.Dict) and len(node.keys) == 1 and isinstance(node.values[0], (ast.Dict, ast.List)):
+        key = node.keys[0]
+        if isinstance(key, ast.Constant) and isinstance(key.value, str) and not _looks_like_id(key.value):
+            return node.values[0]
+    return node
 
 
 def _looks_like_id(value) -> bool:
@@ -190,8 +205,10 @@ def _mode_names(descriptions: list[str]) -> list[str]:
 def _feasibility_entries(value) -> list[tuple[object, object, object]]:
     """``(i, j, feasible)`` from a dict of pairs, a nested dict, or a list of triples or records."""
     if isinstance(value, dict):
+        value = _DictItems(value.items())
+    if isinstance(value, _DictItems):
         entries = []
-        for key, flag in value.items():
+        for key, flag in value:
             if isinstance(flag, dict):  # {1: {2: True, 3: False}}
                 entries += [(key, j, f) for j, f in flag.items()]
             elif isinstance(key, tuple) and len(key) == 2:
