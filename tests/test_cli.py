@@ -18,7 +18,7 @@ def run(*args):
 
 def test_help_lists_commands():
     result = run("--help")
-    for command in ("nav", "augment", "train", "evaluate", "run"):
+    for command in ("nav", "augment", "train", "evaluate", "run", "plan"):
         assert command in result.output
 
 
@@ -52,7 +52,10 @@ def test_run_nav_writes_results_and_plots(tmp_path):
     assert set(results["ablations"]) == {"no_counterfactual", "wrong_feasibility", "no_prediction_losses", "kmeans"}
     for plot in ("task.png", "replays.png", "mode_map.png", "segmentation.png", "ablations.png"):
         assert (out / plot).stat().st_size > 1000
-    assert json.loads((out / "config.json").read_text())["seed"] == 2
+    config = json.loads((out / "config.json").read_text())
+    assert config["seed"] == 2 and config["planner"]["backend"] == "recorded"
+    assert "<plan>" in (out / "plan_reply.txt").read_text()
+    assert json.loads((out / "spec.json").read_text())["modes"][1]["name"] == "move_inside_polygon_1"
 
 
 def _bad_task(tmp_path):
@@ -86,3 +89,48 @@ def test_console_script_runs_as_module():
     result = subprocess.run([sys.executable, "-m", "modeground", "--help"], capture_output=True, text=True,
                             env={**os.environ, "COLUMNS": "120"})
     assert result.returncode == 0 and "evaluate" in result.stdout
+
+
+def test_plan_works_offline_for_every_recorded_task(tmp_path):
+    from modeground.envs.polygon_generator import generate_task
+    from modeground.llm.recordings import load_recordings
+    from modeground.spec import TaskSpec
+
+    for recording in load_recordings():
+        out = tmp_path / f"{recording.name}.json"
+        result = run("plan", recording.task, "--out", out)
+        assert result.exit_code == 0, result.output
+        assert "feasibility matrix" in result.output
+        spec = TaskSpec.load(out)
+        assert spec.task == recording.task and set(spec.features) <= set(recording.features)
+        if recording.name.startswith("nav_"):
+            nav = generate_task(spec.num_modes, seed=0)
+            assert nav.description() == recording.task
+            np.testing.assert_array_equal(spec.feasibility_matrix(), nav.spec().feasibility_matrix())
+
+
+def test_train_uses_a_planned_spec(tmp_path):
+    task, demos, data, spec = (tmp_path / n for n in ("task.json", "demos.npz", "data.npz", "spec.json"))
+    run("nav", "new", "--modes", 4, "--seed", 3, "--out", task)
+    run("nav", "demos", "--task", task, "--n", 4, "--seed", 3, "--out", demos)
+    run("augment", "--task", task, "--demos", demos, "--n-success", 50, "--n-fail", 50, "--out", data)
+    from modeground.envs.polygon import PolygonTask
+
+    assert run("plan", PolygonTask.load(task).description(), "--features", "x,y", "--out", spec).exit_code == 0
+    model = tmp_path / "model"
+    result = run("train", "--spec", spec, "--data", data, "--epochs", 3, "--hypotheses", 2, "--out", model)
+    assert result.exit_code == 0, result.output
+    trained = json.loads((model / "train.json").read_text())["spec"]
+    assert trained == json.loads(spec.read_text())
+    assert json.loads((model / "model.json").read_text())["feature_names"] == ["x", "y"]
+
+
+def test_plan_rejects_bad_options_and_writes_nothing(tmp_path):
+    out = tmp_path / "spec.json"
+    cases = [("plan", "juggle three balls"),  # no recording and no live backend
+             ("plan", "lift the cube from the table", "--features", "cube_pos,,gripper_state"),
+             ("plan", "lift the cube from the table", "--backend", "gpt")]
+    for case in cases:
+        result = run(*case, "--out", out)
+        assert result.exit_code == 2, (case, result.output)
+        assert "Traceback" not in result.output and not out.exists()

@@ -50,3 +50,16 @@ def test_nan_in_padding_is_allowed(tmp_path):
     states[0, 4] = np.nan
     path = _save(tmp_path, states=states, success=np.array([True, False]), lengths=np.array([4, 5]))
     assert TrajectorySet.load(path).lengths.tolist() == [4, 5]
+
+
+def test_select_features_by_name_and_vector_prefix():
+    names = ("can_pos[0]", "can_pos[1]", "can_pos[2]", "gripper_state")
+    states = np.arange(2 * 3 * 4, dtype=np.float32).reshape(2, 3, 4)
+    data = TrajectorySet(states, np.array([True, False]), feature_names=names)
+    picked = data.select_features(["gripper_state", "can_pos"])
+    assert picked.feature_names == ("gripper_state", "can_pos[0]", "can_pos[1]", "can_pos[2]")
+    np.testing.assert_array_equal(picked.states, states[..., [3, 0, 1, 2]])
+    with pytest.raises(InputError, match="selects the feature 'can_quat'"):
+        data.select_features(["can_quat"])
+    unnamed = TrajectorySet(states, np.array([True, False]))
+    assert unnamed.select_features(["x", "y"]) is unnamed

@@ -128,11 +128,9 @@ class RecordedBackend:
 def make_backend(name: str, model: str | None = None, base_url: str | None = None,
                  timeout_s: float = 60.0, max_retries: int = 3,
                  recorded_dir: str | Path | None = None) -> Backend:
+    if name not in BACKENDS:
+        raise InputError(f"option '--backend' is {name!r}; expected one of {', '.join(BACKENDS)}")
     if name == "recorded":
         return RecordedBackend(recorded_dir)
-    model = model or DEFAULT_MODELS[name]
-    if name == "openai":
-        return OpenAIBackend(model, base_url, timeout_s, max_retries)
-    if name == "anthropic":
-        return AnthropicBackend(model, base_url, timeout_s, max_retries)
-    raise InputError(f"option '--backend' is {name!r}; expected one of {', '.join(BACKENDS)}")
+    live = OpenAIBackend if name == "openai" else AnthropicBackend
+    return live(model or DEFAULT_MODELS[name], base_url, timeout_s, max_retries)
