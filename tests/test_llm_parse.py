@@ -73,6 +73,7 @@ GOOD = {
     "ids_from_zero": PAPER_STYLE.replace("'id': 1", "'id': 0").replace("'id': 2", "'id': 1").replace("'id': 3", "'id': 2")
                                 .replace("(1, 2)", "(0, 1)").replace("(1, 3)", "(0, 2)").replace("(2, 3)", "(1, 2)")
                                 .replace("'1'", "'0'").replace("'2'", "'1'").replace("'3'", "'2'"),
+    "brackets_in_prose": PAPER_STYLE.replace("<plan>\n", "<plan>\nThe steps (in order) are:\n"),
     "upper_case_tags": PAPER_STYLE.replace("<plan>", "<PLAN>").replace("</plan>", "</PLAN>"),
     "truncated_goal": PAPER_STYLE.replace("</goal>", ""),
     "paper_stray_quotes": PAPER_STYLE.replace(FEATURES3, "<selected_features>\nfeatures = [ 'can_to_robot0_eef_pos', "

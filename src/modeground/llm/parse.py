@@ -84,28 +84,39 @@ def _quote(text: str, limit: int = 120) -> str:
     return repr(flat if len(flat) <= limit else flat[: limit - 3] + "...")
 
 
-def _literal_source(body: str) -> str | None:
-    """The first bracketed literal in ``body`` as Python source, comments dropped."""
-    start = min((body.find(c) for c in _OPEN if c in body), default=-1)
-    if start < 0:
-        return None
-    out: list[tuple[int, str]] = []
-    depth = 0
-    try:
-        for tok in tokenize.generate_tokens(io.StringIO(body[start:]).readline):
-            if tok.type in (tokenize.COMMENT, tokenize.NL, tokenize.NEWLINE, tokenize.INDENT, tokenize.DEDENT):
-                continue
-            string = _JSON_NAMES.get(tok.string.lower(), tok.string) if tok.type == tokenize.NAME else tok.string
-            out.append((tok.type, string))
-            if tok.type == tokenize.OP and tok.string in _OPEN:
-                depth += 1
-            elif tok.type == tokenize.OP and tok.string in _CLOSE:
-                depth -= 1
+def _literal_sources(body: str):
+    """Python source of each top-level bracketed expression in ``body`` in turn (prose
+    before the literal may hold brackets too), comments dropped; stops at one left open."""
+    start = 0
+    while (start := _next_open(body, start)) >= 0:
+        out: list[tuple[int, str]] = []
+        depth, end = 0, None
+        try:
+            for tok in tokenize.generate_tokens(io.StringIO(body[start:]).readline):
+                if tok.type in (tokenize.COMMENT, tokenize.NL, tokenize.NEWLINE, tokenize.INDENT, tokenize.DEDENT):
+                    continue
+                name = tok.type == tokenize.NAME
+                out.append((tok.type, _JSON_NAMES.get(tok.string.lower(), tok.string) if name else tok.string))
+                depth += tok.type == tokenize.OP and tok.string in _OPEN
+                depth -= tok.type == tokenize.OP and tok.string in _CLOSE
                 if depth == 0:
-                    return tokenize.untokenize(out)
-    except (tokenize.TokenError, IndentationError, SyntaxError):
-        return None
-    return None
+                    end = start + _offset(body[start:], tok.end)
+                    break
+        except (tokenize.TokenError, IndentationError, SyntaxError):
+            return
+        if end is None:
+            return
+        yield tokenize.untokenize(out)
+        start = end
+
+
+def _next_open(text: str, start: int) -> int:
+    return min((i for i in (text.find(c, start) for c in _OPEN) if i >= 0), default=-1)
+
+
+def _offset(text: str, position: tuple[int, int]) -> int:
+    row, col = position
+    return sum(len(line) for line in text.splitlines(keepends=True)[: row - 1]) + col
 
 
 def _literal(text: str, tag: str, required: bool = True, as_pairs: bool = False):
@@ -116,16 +127,15 @@ def _literal(text: str, tag: str, required: bool = True, as_pairs: bool = False)
         if required:
             raise ReplyError(f"the reply has no <{tag}> section")
         return None
-    source = _literal_source(body)
-    try:
-        if source is None:
-            raise ValueError
-        node = _unwrapped(ast.parse(source, mode="eval").body)
-        if as_pairs and isinstance(node, ast.Dict):
-            return _DictItems((ast.literal_eval(k), ast.literal_eval(v)) for k, v in zip(node.keys, node.values))
-        return ast.literal_eval(node)
-    except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError):
-        raise ReplyError(f"the <{tag}> section is not a Python or JSON literal: {_quote(body)}") from None
+    for source in _literal_sources(body):
+        try:
+            node = _unwrapped(ast.parse(source, mode="eval").body)
+            if as_pairs and isinstance(node, ast.Dict):
+                return _DictItems((ast.literal_eval(k), ast.literal_eval(v)) for k, v in zip(node.keys, node.values))
+            return ast.literal_eval(node)
+        except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError):
+            continue
+    raise ReplyError(f"the <{tag}> section is not a Python or JSON literal: {_quote(body)}")
 
 
 def _unwrapped(node: ast.expr) -> ast.expr:
