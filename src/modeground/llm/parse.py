@@ -52,7 +52,8 @@ def parse_reply(text: str, available_features: list[str] | tuple[str, ...], task
     features = _parse_features(text, available_features, notes)
     goals = _parse_goals(text, ids, available_features, features, notes)
     _check_reachable(steps, transitions)
-    modes = tuple(Mode(name, desc) for name, desc in zip(_mode_names([d for _, d in steps]), (d for _, d in steps)))
+    descriptions = [d for _, d in steps]
+    modes = tuple(Mode(name, desc) for name, desc in zip(_mode_names(descriptions), descriptions))
     index = {step_id: k for k, step_id in enumerate(ids)}
     spec = TaskSpec(modes=modes, transitions=tuple((index[i], index[j]) for i, j in transitions),
                     allow_reversal=allow_reversal, task=task, features=tuple(features), goals=tuple(goals))
