@@ -19,6 +19,7 @@ from torch import nn
 
 from modeground.errors import InputError
 from modeground.io import atomic_path, write_json_atomic
+from modeground.nn import batched_forward, batched_layers
 
 
 @dataclass(frozen=True)
@@ -37,15 +38,7 @@ class ModeClassifier(nn.Module):
         super().__init__()
         self.config = config
         sizes = (config.input_dim, *config.hidden, config.num_modes)
-        generator = torch.Generator().manual_seed(seed)
-        self.weights = nn.ParameterList()
-        self.biases = nn.ParameterList()
-        for fan_in, fan_out in zip(sizes[:-1], sizes[1:]):
-            bound = 1.0 / np.sqrt(fan_in)  # PyTorch's nn.Linear initialisation
-            w = (torch.rand(config.heads, fan_in, fan_out, generator=generator) * 2 - 1) * bound
-            b = (torch.rand(config.heads, 1, fan_out, generator=generator) * 2 - 1) * bound
-            self.weights.append(nn.Parameter(w))
-            self.biases.append(nn.Parameter(b))
+        self.weights, self.biases = batched_layers(sizes, config.heads, seed)
         self.register_buffer("input_mean", torch.zeros(config.input_dim))
         self.register_buffer("input_scale", torch.ones(config.input_dim))
 
@@ -58,12 +51,7 @@ class ModeClassifier(nn.Module):
     def forward(self, states: torch.Tensor) -> torch.Tensor:
         lead = states.shape[:-1]
         x = ((states - self.input_mean) / self.input_scale).reshape(1, -1, states.shape[-1])
-        x = x.expand(self.config.heads, -1, -1)
-        last = len(self.weights) - 1
-        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
-            x = torch.baddbmm(b, x, w)
-            if i < last:
-                x = torch.relu(x)
+        x = batched_forward(x.expand(self.config.heads, -1, -1), self.weights, self.biases)
         return x.reshape(self.config.heads, *lead, self.config.num_modes)
 
     def beliefs(self, states: torch.Tensor) -> torch.Tensor:

@@ -1,0 +1,117 @@
+"""Behaviour cloning: MLPs from a state to the demonstration's next-step displacement.
+
+Many regressors (training seeds, or seeds x modes) train at once as one batched MLP,
+each on its own dataset: ``fit_regressors`` pads the datasets to one length and masks
+the padding out of the loss.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from modeground.nn import batched_forward, batched_layers
+
+
+@dataclass(frozen=True)
+class BCConfig:
+    hidden: tuple[int, ...] = (64, 64)
+    epochs: int = 400
+    lr: float = 3e-3
+    weight_decay: float = 1e-5
+
+
+class Regressors(nn.Module):
+    """H MLPs ``(D,) -> (O,)``, each with its own input and output normalisation;
+    ``forward(x: (H, N, D)) -> (H, N, O)``."""
+
+    def __init__(self, members: int, input_dim: int, output_dim: int, hidden=(64, 64), seed: int = 0):
+        super().__init__()
+        self.weights, self.biases = batched_layers((input_dim, *hidden, output_dim), members, seed)
+        self.register_buffer("x_mean", torch.zeros(members, 1, input_dim))
+        self.register_buffer("x_scale", torch.ones(members, 1, input_dim))
+        self.register_buffer("y_scale", torch.ones(members, 1, 1))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return batched_forward((x - self.x_mean) / self.x_scale, self.weights, self.biases) * self.y_scale
+
+    @torch.no_grad()
+    def predict(self, states: np.ndarray, members: np.ndarray) -> np.ndarray:
+        """``states: (N, D)``, ``members: (N,)`` which regressor answers each -> ``(N, O)``."""
+        x = torch.as_tensor(states, dtype=torch.float32)
+        out = np.zeros((len(x), self.weights[-1].shape[-1]), dtype=np.float32)
+        for member in np.unique(members):
+            rows = np.flatnonzero(members == member)
+            out[rows] = self.forward_member(int(member), x[rows]).numpy()
+        return out
+
+    def forward_member(self, member: int, x: torch.Tensor) -> torch.Tensor:
+        weights = [w[member : member + 1] for w in self.weights]
+        biases = [b[member : member + 1] for b in self.biases]
+        scaled = (x[None] - self.x_mean[member : member + 1]) / self.x_scale[member : member + 1]
+        return (batched_forward(scaled, weights, biases) * self.y_scale[member : member + 1])[0]
+
+
+def fit_regressors(inputs: list[np.ndarray], targets: list[np.ndarray], config: BCConfig = BCConfig(),
+                   seeds: list[int] | None = None) -> Regressors:
+    """One regressor per dataset ``inputs[h]: (N_h, D)`` -> ``targets[h]: (N_h, O)``, full
+    batch Adam; regressor h is initialised from ``seeds[h]`` (default h)."""
+    members, dim, out_dim = len(inputs), inputs[0].shape[1], targets[0].shape[1]
+    longest = max(1, max(len(x) for x in inputs))
+    x = np.zeros((members, longest, dim), np.float32)
+    y = np.zeros((members, longest, out_dim), np.float32)
+    mask = np.zeros((members, longest), np.float32)
+    for h, (xs, ys) in enumerate(zip(inputs, targets)):
+        x[h, : len(xs)], y[h, : len(ys)], mask[h, : len(xs)] = xs, ys, 1.0
+    seeds = list(range(members)) if seeds is None else seeds
+    model = Regressors(members, dim, out_dim, config.hidden, seed=0)
+    for h, seed in enumerate(seeds):  # each member's own initial weights
+        single = Regressors(1, dim, out_dim, config.hidden, seed=seed)
+        with torch.no_grad():
+            for dst, src in zip([*model.weights, *model.biases], [*single.weights, *single.biases]):
+                dst[h].copy_(src[0])
+    _set_scales(model, x, y, mask)
+    x_t, y_t, m_t = map(torch.from_numpy, (x, y, mask))
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    counts = m_t.sum(1).clamp_min(1.0)
+    for _ in range(config.epochs):
+        optimizer.zero_grad()
+        error = ((model(x_t) - y_t) / model.y_scale).pow(2).sum(-1)
+        ((error * m_t).sum(1) / counts).sum().backward()
+        optimizer.step()
+    return model
+
+
+def _set_scales(model: Regressors, x: np.ndarray, y: np.ndarray, mask: np.ndarray) -> None:
+    with torch.no_grad():
+        for h in range(len(x)):
+            rows = mask[h] > 0
+            if rows.sum() < 2:
+                continue
+            model.x_mean[h, 0] = torch.from_numpy(x[h, rows].mean(0))
+            model.x_scale[h, 0] = torch.from_numpy(x[h, rows].std(0).clip(1e-3))
+            model.y_scale[h, 0, 0] = float(np.sqrt((y[h, rows] ** 2).sum(-1).mean()).clip(1e-6))
+
+
+def demo_pairs(states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``states: (M, T, D)`` -> inputs ``(M*(T-1), D)`` and next-step displacements."""
+    return states[:, :-1].reshape(-1, states.shape[-1]), np.diff(states, axis=1).reshape(-1, states.shape[-1])
+
+
+class BCPolicy:
+    """Mode-agnostic BC: one regressor per training seed, trained on every demo step."""
+
+    name = "bc"
+
+    def __init__(self, demos: np.ndarray, seeds: list[int], config: BCConfig = BCConfig()):
+        x, y = demo_pairs(demos)
+        self.model = fit_regressors([x] * len(seeds), [y] * len(seeds), config, seeds)
+
+    def reset(self, members: np.ndarray, states: np.ndarray) -> None:
+        self.members = members
+
+    def act(self, index: np.ndarray, states: np.ndarray) -> np.ndarray:
+        return self.model.predict(states, self.members[index])

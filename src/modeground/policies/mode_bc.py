@@ -1,0 +1,87 @@
+"""GLiDE+BC: demonstrations segmented by the classifier, one BC policy per mode, and a
+pseudo-attractor per mode that pulls out-of-distribution states back toward the demos.
+
+The pseudo-attractor of mode k is the mean state at which demonstrations enter mode k+1
+from mode k (for the goal mode: the mean final state). Far from the demonstrations of
+the current mode (farther than ``threshold``), the action is a weighted sum of the mode's
+BC action and a full step toward the attractor (paper, "Mode-Based Motion Generation").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from modeground.envs.polygon_rollout import MAX_STEP, clip_actions
+from modeground.policies.bc import BCConfig, demo_pairs, fit_regressors
+
+
+def pseudo_attractors(demos: np.ndarray, modes: np.ndarray, num_modes: int) -> np.ndarray:
+    """``demos: (M, T, D)``, ``modes: (M, T)`` predicted -> ``(K, D)``: for k < K-1 the mean
+    first state in mode k+1 after mode k; for the goal mode the mean final state. A
+    transition no demo makes falls back to the mean of the later mode's states."""
+    out = np.zeros((num_modes, demos.shape[-1]), dtype=np.float64)
+    entered = (modes[:, :-1, None] == np.arange(num_modes - 1)) & (modes[:, 1:, None] == np.arange(1, num_modes))
+    for k in range(num_modes - 1):
+        demo, step = np.nonzero(entered[..., k])
+        if len(demo):
+            first = {d: s for d, s in zip(demo[::-1], step[::-1])}  # earliest entry per demo
+            out[k] = np.mean([demos[d, s + 1] for d, s in first.items()], axis=0)
+        else:
+            later = demos[modes == k + 1]
+            out[k] = later.mean(0) if len(later) else demos[modes == k].mean(0)
+    out[-1] = demos[:, -1].mean(0)
+    return out
+
+
+def unit_toward(states: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    delta = targets - states
+    return delta / np.maximum(np.linalg.norm(delta, axis=-1, keepdims=True), 1e-9)
+
+
+@dataclass(frozen=True)
+class AttractorConfig:
+    threshold: float = 1.0  # distance from the mode's demo states beyond which the attractor acts
+    weight: float = 0.8  # the attractor's share of the action there
+
+
+class ModeBCPolicy:
+    """One BC regressor per (training seed, mode); the classifier picks the mode every step."""
+
+    name = "glide_bc"
+
+    def __init__(self, classifier, demos: np.ndarray, seeds: list[int], config: BCConfig = BCConfig(),
+                 attractor: AttractorConfig = AttractorConfig()):
+        self.classifier, self.attractor = classifier, attractor
+        self.num_modes = classifier.config.num_modes
+        demo_modes = classifier.predict(demos)
+        x, y = demo_pairs(demos)
+        step_modes = demo_modes[:, :-1].reshape(-1)
+        per_mode = [(x[step_modes == k], y[step_modes == k]) for k in range(self.num_modes)]
+        # A mode no demo step falls in still gets a policy: the whole demo set's.
+        per_mode = [(xs, ys) if len(xs) >= 2 else (x, y) for xs, ys in per_mode]
+        inputs = [xs for _ in seeds for xs, _ in per_mode]
+        targets = [ys for _ in seeds for _, ys in per_mode]
+        member_seeds = [1000 * s + k for s in seeds for k in range(self.num_modes)]
+        self.model = fit_regressors(inputs, targets, config, member_seeds)
+        self.attractors = pseudo_attractors(demos, demo_modes, self.num_modes)
+        self.trees = [cKDTree(xs) for xs, _ in per_mode]
+
+    def reset(self, members: np.ndarray, states: np.ndarray) -> None:
+        self.members = members
+        self.modes = self.classifier.predict(states)
+
+    def act(self, index: np.ndarray, states: np.ndarray) -> np.ndarray:
+        modes = self.classifier.predict(states)
+        self.modes[index] = modes
+        actions = clip_actions(self.model.predict(states, self.members[index] * self.num_modes + modes))
+        distance = np.zeros(len(states))
+        for k in np.unique(modes):
+            rows = modes == k
+            distance[rows] = self.trees[k].query(states[rows])[0]
+        far = distance > self.attractor.threshold
+        pull = MAX_STEP * unit_toward(states[far], self.attractors[modes[far]])
+        actions[far] = (1 - self.attractor.weight) * actions[far] + self.attractor.weight * pull
+        return actions

@@ -1,0 +1,61 @@
+"""Run-time monitoring: which transition made an episode fail, when, where, and what the
+grounding classifier saw there."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Failure:
+    """``true_from -> true_to``: the invalid transition; ``step``: the step that made it
+    (1-based); ``predicted_*``: the classifier's modes just before and after (None without one);
+    ``timeout``: no invalid transition, the goal was simply not reached."""
+
+    episode: int
+    step: int
+    true_from: int
+    true_to: int
+    position: tuple[float, float]
+    predicted_from: int | None = None
+    predicted_to: int | None = None
+    timeout: bool = False
+
+    def text(self, mode_names: list[str], feasibility: np.ndarray | None = None) -> str:
+        x, y = self.position
+        if self.timeout:
+            return (f"episode {self.episode}: did not reach the goal in {self.step} steps; it was last in "
+                    f"{mode_names[self.true_to]} at ({x:.2f}, {y:.2f})")
+        text = (f"episode {self.episode}: invalid transition {mode_names[self.true_from]} -> "
+                f"{mode_names[self.true_to]} at step {self.step}, at ({x:.2f}, {y:.2f})")
+        if self.predicted_from is not None:
+            text += f"; the classifier saw {mode_names[self.predicted_from]} -> {mode_names[self.predicted_to]}"
+            if feasibility is not None:
+                skipped = -int(feasibility[self.predicted_from, self.predicted_to])
+                text += (f", which the plan forbids (skips {skipped} mode{'s' if skipped != 1 else ''})" if skipped > 0
+                         else ", which the plan allows: the classifier misplaced the boundary here")
+        return text
+
+    def to_dict(self, mode_names: list[str], feasibility: np.ndarray | None = None) -> dict:
+        return {**asdict(self), "position": list(self.position), "text": self.text(mode_names, feasibility)}
+
+
+def first_invalid_transition(modes: np.ndarray, allowed: np.ndarray) -> int | None:
+    """``modes: (T,)`` true modes -> the index t of the first state entered by a transition
+    ``modes[t-1] -> modes[t]`` that ``allowed: (K, K) bool`` forbids, or None."""
+    bad = np.flatnonzero(~allowed[modes[:-1], modes[1:]])
+    return int(bad[0]) + 1 if len(bad) else None
+
+
+def explain_trajectory(states: np.ndarray, true_modes: np.ndarray, allowed: np.ndarray, episode: int = 0,
+                       predicted: np.ndarray | None = None) -> Failure | None:
+    """The failure of a recorded trajectory ``states: (T, 2)`` with ``true_modes: (T,)``;
+    None if it makes no invalid transition."""
+    t = first_invalid_transition(true_modes, allowed)
+    if t is None:
+        return None
+    before, after = (None, None) if predicted is None else (int(predicted[t - 1]), int(predicted[t]))
+    return Failure(episode, t, int(true_modes[t - 1]), int(true_modes[t]), tuple(map(float, states[t])),
+                   before, after)

@@ -1,0 +1,244 @@
+"""GLiDE+Planning: mode-aware motion from the learned classifier alone.
+
+In the first mode (free space, not convex) the agent follows an RRT toward the first
+pseudo-attractor through states the classifier assigns to modes that may be entered from
+the first one. The tree is grown once per training seed from the attractor outward over
+the whole state space, so every start, and every state a perturbation throws the agent
+to, is joined to it by one checked segment and then follows parent links to the root.
+In a later mode k, a potential field pulls toward the attractor of mode k while every
+step must land in a state predicted as mode k or a feasible next mode (otherwise the
+step turns until it does). When the predicted mode changes unexpectedly (the agent was
+thrown back to free space) the agent replans: it joins the tree again.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import distance_transform_edt
+
+from modeground.envs.polygon_rollout import MAX_STEP
+from modeground.policies.mode_bc import pseudo_attractors, unit_toward
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    nodes: int = 2000  # RRT size
+    step: float = 0.5  # RRT extension length
+    check: float = 0.05  # spacing of the checked points along an edge
+    clearance: float = 0.6  # distance kept from modes that may not be entered, away from the root
+    clearance_slope: float = 0.5  # near the root (the entry into mode 1) the kept distance shrinks
+    resolution: float = 0.05  # grid of the clearance map
+    candidates: int = 16  # tree nodes tried when joining a state to the tree
+    turn_degrees: float = 20.0  # potential-field step turned in these increments when blocked
+
+
+class ClearanceMap:
+    """Distance from each state to the nearest state the classifier assigns to a mode
+    outside ``allowed_modes``, on a grid over ``bounds`` (one classifier pass)."""
+
+    def __init__(self, classifier, bounds: np.ndarray, allowed_modes: np.ndarray, resolution: float):
+        self.low, self.resolution = bounds[:, 0].astype(np.float32), resolution
+        xs = np.arange(bounds[0, 0], bounds[0, 1] + resolution / 2, resolution)
+        ys = np.arange(bounds[1, 0], bounds[1, 1] + resolution / 2, resolution)
+        gx, gy = np.meshgrid(xs, ys, indexing="ij")
+        modes = classifier.predict(np.stack([gx, gy], axis=-1).astype(np.float32))
+        forbidden = ~np.isin(modes, allowed_modes)
+        self.distance = distance_transform_edt(~forbidden) * resolution if forbidden.any() \
+            else np.full(forbidden.shape, np.inf)
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        """``points: (..., 2)`` -> ``(...)`` clearance (the nearest grid cell's)."""
+        cells = np.rint((np.asarray(points) - self.low) / self.resolution).astype(np.int64)
+        i = np.clip(cells[..., 0], 0, self.distance.shape[0] - 1)
+        j = np.clip(cells[..., 1], 0, self.distance.shape[1] - 1)
+        return self.distance[i, j]
+
+
+class FreeSpaceRegion:
+    """Where the tree may go: clearance from forbidden modes of at least ``clearance``,
+    shrinking toward the root as ``root clearance + slope * distance to the root``, so the
+    tree can reach an entry point that lies close to a forbidden mode."""
+
+    def __init__(self, clearance: ClearanceMap, root: np.ndarray, config: PlannerConfig):
+        self.map, self.root, self.config = clearance, root, config
+        self.root_clearance = float(clearance(root[None])[0])
+
+    def required(self, points: np.ndarray, origin: np.ndarray | None = None) -> np.ndarray:
+        """The clearance demanded at ``points: (..., 2)``; ``origin: (..., 2)`` (a state to be
+        joined to the tree) relaxes it near that state the way the root does."""
+        slope = self.config.clearance_slope
+        need = np.minimum(self.config.clearance,
+                          self.root_clearance + slope * np.linalg.norm(points - self.root, axis=-1))
+        if origin is not None:
+            need = np.minimum(need, self.map(origin) + slope * np.linalg.norm(points - origin, axis=-1))
+        return need - 1e-6
+
+    def segments_allowed(self, starts: np.ndarray, ends: np.ndarray, relax_at_start: bool = False) -> np.ndarray:
+        """``starts, ends: (N, 2)`` -> ``(N,) bool``: every point along each segment allowed."""
+        longest = np.linalg.norm(ends - starts, axis=-1).max(initial=0)
+        t = np.linspace(0, 1, max(2, int(np.ceil(longest / self.config.check)) + 1), dtype=np.float32)
+        points = starts[:, None] + t[None, :, None] * (ends - starts)[:, None]
+        origin = np.broadcast_to(starts[:, None], points.shape) if relax_at_start else None
+        return (self.map(points) >= self.required(points, origin)).all(-1)
+
+    def escape(self, states: np.ndarray) -> np.ndarray:
+        """Unit directions ``(N, 2)`` up the clearance map: away from the nearest forbidden mode."""
+        h = self.map.resolution * 2
+        dx = self.map(states + [h, 0]) - self.map(states - [h, 0])
+        dy = self.map(states + [0, h]) - self.map(states - [0, h])
+        gradient = np.stack([dx, dy], axis=-1)
+        return gradient / np.maximum(np.linalg.norm(gradient, axis=-1, keepdims=True), 1e-9)
+
+
+def grow_tree(region: FreeSpaceRegion, bounds: np.ndarray, config: PlannerConfig, seed: int,
+              batch: int = 64, max_rounds: int = 400) -> tuple[np.ndarray, np.ndarray]:
+    """An RRT from ``region.root``: ``nodes: (N, 2)`` and ``parents: (N,)`` (the root's is -1)."""
+    rng = np.random.default_rng(seed)
+    nodes, parents = [np.asarray(region.root, dtype=np.float32)], [-1]
+    for _ in range(max_rounds):
+        if len(nodes) >= config.nodes:
+            break
+        tree = np.asarray(nodes)
+        samples = rng.uniform(bounds[:, 0], bounds[:, 1], size=(batch, 2)).astype(np.float32)
+        nearest = np.argmin(((samples[:, None] - tree[None]) ** 2).sum(-1), axis=1)
+        delta = samples - tree[nearest]
+        length = np.linalg.norm(delta, axis=-1, keepdims=True)
+        new = tree[nearest] + delta * np.minimum(1.0, config.step / np.maximum(length, 1e-9))
+        ok = region.segments_allowed(tree[nearest], new)
+        for point, parent in zip(new[ok], nearest[ok]):
+            nodes.append(point)
+            parents.append(int(parent))
+    return np.asarray(nodes, dtype=np.float32), np.asarray(parents)
+
+
+class PlanningPolicy:
+    """One RRT per training seed; episodes of seed s use tree s."""
+
+    name = "glide_planning"
+
+    def __init__(self, classifier, feasibility: np.ndarray, demos: np.ndarray, bounds: np.ndarray,
+                 seeds: list[int], config: PlannerConfig = PlannerConfig()):
+        self.classifier, self.config = classifier, config
+        k = len(feasibility)
+        # Forward modes reachable in one step (and staying); reversals are feasible but lose progress.
+        self.step_ok = np.array([[m == i or (m > i and feasibility[i, m] == 0) for m in range(k)] for i in range(k)])
+        self.next_modes = [np.flatnonzero(row) for row in self.step_ok]
+        demo_modes = classifier.predict(demos)
+        self.attractors = pseudo_attractors(demos, demo_modes, k).astype(np.float32)
+        self.centroids = np.stack([demos[demo_modes == m].mean(0) if (demo_modes == m).any() else self.attractors[m]
+                                   for m in range(k)]).astype(np.float32)
+        self.region = FreeSpaceRegion(ClearanceMap(classifier, bounds, self.next_modes[0], config.resolution),
+                                      self.attractors[0], config)
+        grown = [grow_tree(self.region, bounds, config, seed) for seed in seeds]
+        size = max(len(nodes) for nodes, _ in grown)
+        self.nodes = np.stack([np.pad(n, ((0, size - len(n)), (0, 0)), constant_values=np.inf) for n, _ in grown])
+        self.parents = np.stack([np.pad(p, (0, size - len(p)), constant_values=-1) for _, p in grown])
+        self.costs = np.stack([_costs_to_root(n, p) for n, p in zip(self.nodes, self.parents)])
+        self.replans = None
+
+    def reset(self, members: np.ndarray, states: np.ndarray) -> None:
+        self.members = members
+        self.modes = self.classifier.predict(states)
+        self.target = np.full(len(states), -1)  # the tree node an episode heads for (-1: none)
+        self.replans = np.zeros(len(states), dtype=np.int64)
+        self.expected = states.copy()
+        self._join(np.arange(len(states)), states)
+
+    def _join(self, index: np.ndarray, states: np.ndarray) -> None:
+        """Points episodes ``index`` at the cheapest tree node reachable by one allowed segment."""
+        trees, c = self.members[index], self.config.candidates
+        for start in range(0, len(index), 512):
+            rows = slice(start, start + 512)
+            nodes = self.nodes[trees[rows]]  # (B, N, 2)
+            dist = np.linalg.norm(nodes - states[rows, None], axis=-1)
+            near = np.argpartition(dist, min(c, dist.shape[1] - 1), axis=1)[:, :c]
+            ends = np.take_along_axis(nodes, near[..., None], axis=1)
+            b = len(near)
+            ok = self.region.segments_allowed(np.repeat(states[rows], c, axis=0), ends.reshape(-1, 2),
+                                              relax_at_start=True).reshape(b, c)
+            score = np.where(ok, np.take_along_axis(dist, near, 1) + self.costs[trees[rows, None], near], np.inf)
+            best = np.argmin(score, axis=1)
+            self.target[index[rows]] = np.where(np.isfinite(score[np.arange(b), best]), near[np.arange(b), best], -1)
+
+    def act(self, index: np.ndarray, states: np.ndarray) -> np.ndarray:
+        modes = self.classifier.predict(states)
+        previous = self.modes[index]
+        # Replan when thrown back to free space, or moved where the last action could not lead.
+        jumped = np.linalg.norm(states - self.expected[index], axis=-1) > 2 * MAX_STEP
+        thrown_back = (modes == 0) & ((previous != 0) | jumped)
+        if thrown_back.any():
+            self.replans[index[thrown_back]] += 1
+            self._join(index[thrown_back], states[thrown_back])
+        self.modes[index] = modes
+        actions = np.zeros_like(states)
+        free = modes == 0
+        actions[free] = self._follow_tree(index[free], states[free])
+        actions[~free] = self._potential_field(states[~free], modes[~free])
+        self.expected[index] = states + actions
+        return actions
+
+    def _follow_tree(self, index: np.ndarray, states: np.ndarray) -> np.ndarray:
+        """A step along the tree toward the root; an episode not joined to the tree yet steps
+        away from the nearest forbidden mode and tries to join again."""
+        lost = self.target[index] < 0
+        if lost.any():
+            self._join(index[lost], states[lost])
+            lost = self.target[index] < 0
+        actions = np.zeros_like(states)
+        actions[lost] = MAX_STEP * self.region.escape(states[lost])
+        actions[~lost] = self._along_tree(index[~lost], states[~lost])
+        return actions
+
+    def _along_tree(self, index: np.ndarray, states: np.ndarray) -> np.ndarray:
+        trees, target = self.members[index], self.target[index]
+        goal = self.nodes[trees, target]
+        delta = goal - states
+        dist = np.linalg.norm(delta, axis=-1)
+        reached = dist <= MAX_STEP
+        parent = self.parents[trees, target]
+        at_root = reached & (parent < 0)
+        self.target[index[reached & ~at_root]] = parent[reached & ~at_root]
+        actions = np.where(reached[:, None], delta, MAX_STEP * delta / np.maximum(dist[:, None], 1e-9))
+        if at_root.any():  # the root is the entry into mode 1: keep heading into it
+            actions[at_root] = self._potential_field(states[at_root], np.ones(int(at_root.sum()), dtype=np.int64))
+        return actions
+
+    def _potential_field(self, states: np.ndarray, modes: np.ndarray) -> np.ndarray:
+        """A full step toward each mode's attractor (once there, on toward the next mode's
+        demo states), turned until it lands in an allowed mode."""
+        goals = self.attractors[modes]
+        near = np.linalg.norm(goals - states, axis=-1) < 3 * MAX_STEP
+        onward = np.minimum(modes + 1, len(self.centroids) - 1)
+        goals[near] = self.centroids[onward[near]]
+        heading = unit_toward(states, goals)
+        actions = np.zeros_like(states)
+        pending = np.arange(len(states))
+        for turn in _turns(self.config.turn_degrees):
+            if not len(pending):
+                break
+            c, s = np.cos(turn), np.sin(turn)
+            rotated = heading[pending] @ np.array([[c, s], [-s, c]], dtype=np.float32)
+            step = MAX_STEP * rotated
+            landed = self.classifier.predict(states[pending] + step)
+            ok = self.step_ok[modes[pending], landed]
+            actions[pending[ok]] = step[ok]
+            pending = pending[~ok]
+        return actions
+
+
+def _turns(increment_degrees: float) -> list[float]:
+    steps = int(180 // increment_degrees)
+    return [0.0] + [np.radians(sign * n * increment_degrees) for n in range(1, steps + 1) for sign in (1, -1)]
+
+
+def _costs_to_root(nodes: np.ndarray, parents: np.ndarray) -> np.ndarray:
+    """Path length from each node to the root along parent links (padding: inf)."""
+    costs = np.full(len(nodes), np.inf)
+    valid = np.isfinite(nodes[:, 0])
+    costs[0] = 0.0
+    for i in range(1, len(nodes)):  # parents always precede their children
+        if valid[i]:
+            costs[i] = costs[parents[i]] + float(np.linalg.norm(nodes[i] - nodes[parents[i]]))
+    return costs
