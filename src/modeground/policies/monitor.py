@@ -42,6 +42,15 @@ class Failure:
         return {**asdict(self), "position": list(self.position), "text": self.text(mode_names, feasibility)}
 
 
+def track_modes(believed: np.ndarray, predicted: np.ndarray, pushed: np.ndarray, feasibility: np.ndarray) -> np.ndarray:
+    """The mode each episode is in now: the classifier's ``predicted: (E,)`` where the plan
+    allows the move from ``believed: (E,)`` (``feasibility == 0``) or an external push moved
+    the agent (``pushed: (E,) bool``); otherwise the prediction contradicts the plan, is
+    taken for a misplaced boundary, and ``believed`` stays."""
+    trusted = pushed | (feasibility[believed, predicted] == 0)
+    return np.where(trusted, predicted, believed)
+
+
 def first_invalid_transition(modes: np.ndarray, allowed: np.ndarray) -> int | None:
     """``modes: (T,)`` true modes -> the index t of the first state entered by a transition
     ``modes[t-1] -> modes[t]`` that ``allowed: (K, K) bool`` forbids, or None."""

@@ -20,6 +20,7 @@ from scipy.ndimage import distance_transform_edt
 
 from modeground.envs.polygon_rollout import MAX_STEP
 from modeground.policies.mode_bc import pseudo_attractors, unit_toward
+from modeground.policies.monitor import track_modes
 
 
 @dataclass(frozen=True)
@@ -36,7 +37,7 @@ class PlannerConfig:
 
 class ClearanceMap:
     """Distance from each state to the nearest state the classifier assigns to a mode
-    outside ``allowed_modes``, on a grid over ``bounds`` (one classifier pass)."""
+    outside ``allowed_modes`` (negative inside such a mode), on a grid over ``bounds``."""
 
     def __init__(self, classifier, bounds: np.ndarray, allowed_modes: np.ndarray, resolution: float):
         self.low, self.resolution = bounds[:, 0].astype(np.float32), resolution
@@ -45,8 +46,10 @@ class ClearanceMap:
         gx, gy = np.meshgrid(xs, ys, indexing="ij")
         modes = classifier.predict(np.stack([gx, gy], axis=-1).astype(np.float32))
         forbidden = ~np.isin(modes, allowed_modes)
-        self.distance = distance_transform_edt(~forbidden) * resolution if forbidden.any() \
-            else np.full(forbidden.shape, np.inf)
+        if forbidden.all() or not forbidden.any():
+            self.distance = np.full(forbidden.shape, -np.inf if forbidden.all() else np.inf)
+        else:  # signed: negative inside forbidden modes, so there is a way out of them too
+            self.distance = (distance_transform_edt(~forbidden) - distance_transform_edt(forbidden)) * resolution
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         """``points: (..., 2)`` -> ``(...)`` clearance (the nearest grid cell's)."""
@@ -123,6 +126,7 @@ class PlanningPolicy:
         self.classifier, self.config = classifier, config
         k = len(feasibility)
         # Forward modes reachable in one step (and staying); reversals are feasible but lose progress.
+        self.feasibility = feasibility
         self.step_ok = np.array([[m == i or (m > i and feasibility[i, m] == 0) for m in range(k)] for i in range(k)])
         self.next_modes = [np.flatnonzero(row) for row in self.step_ok]
         demo_modes = classifier.predict(demos)
@@ -140,7 +144,7 @@ class PlanningPolicy:
 
     def reset(self, members: np.ndarray, states: np.ndarray) -> None:
         self.members = members
-        self.modes = self.classifier.predict(states)
+        self.modes = np.zeros(len(states), dtype=np.int64)  # every episode starts in the plan's first mode
         self.target = np.full(len(states), -1)  # the tree node an episode heads for (-1: none)
         self.replans = np.zeros(len(states), dtype=np.int64)
         self.expected = states.copy()
@@ -163,10 +167,10 @@ class PlanningPolicy:
             self.target[index[rows]] = np.where(np.isfinite(score[np.arange(b), best]), near[np.arange(b), best], -1)
 
     def act(self, index: np.ndarray, states: np.ndarray) -> np.ndarray:
-        modes = self.classifier.predict(states)
         previous = self.modes[index]
-        # Replan when thrown back to free space, or moved where the last action could not lead.
-        jumped = np.linalg.norm(states - self.expected[index], axis=-1) > 2 * MAX_STEP
+        jumped = np.linalg.norm(states - self.expected[index], axis=-1) > 2 * MAX_STEP  # an external push
+        predicted = self.classifier.predict(states)
+        modes = track_modes(previous, predicted, jumped, self.feasibility)
         thrown_back = (modes == 0) & ((previous != 0) | jumped)
         if thrown_back.any():
             self.replans[index[thrown_back]] += 1
@@ -175,7 +179,7 @@ class PlanningPolicy:
         actions = np.zeros_like(states)
         free = modes == 0
         actions[free] = self._follow_tree(index[free], states[free])
-        actions[~free] = self._potential_field(states[~free], modes[~free])
+        actions[~free] = self._potential_field(states[~free], modes[~free], predicted[~free])
         self.expected[index] = states + actions
         return actions
 
@@ -202,12 +206,14 @@ class PlanningPolicy:
         self.target[index[reached & ~at_root]] = parent[reached & ~at_root]
         actions = np.where(reached[:, None], delta, MAX_STEP * delta / np.maximum(dist[:, None], 1e-9))
         if at_root.any():  # the root is the entry into mode 1: keep heading into it
-            actions[at_root] = self._potential_field(states[at_root], np.ones(int(at_root.sum()), dtype=np.int64))
+            ones = np.ones(int(at_root.sum()), dtype=np.int64)
+            actions[at_root] = self._potential_field(states[at_root], ones, ones)
         return actions
 
-    def _potential_field(self, states: np.ndarray, modes: np.ndarray) -> np.ndarray:
+    def _potential_field(self, states: np.ndarray, modes: np.ndarray, predicted: np.ndarray) -> np.ndarray:
         """A full step toward each mode's attractor (once there, on toward the next mode's
-        demo states), turned until it lands in an allowed mode."""
+        demo states), turned until it lands in a mode allowed next, or stays in the
+        predicted one."""
         goals = self.attractors[modes]
         near = np.linalg.norm(goals - states, axis=-1) < 3 * MAX_STEP
         onward = np.minimum(modes + 1, len(self.centroids) - 1)
@@ -222,7 +228,7 @@ class PlanningPolicy:
             rotated = heading[pending] @ np.array([[c, s], [-s, c]], dtype=np.float32)
             step = MAX_STEP * rotated
             landed = self.classifier.predict(states[pending] + step)
-            ok = self.step_ok[modes[pending], landed]
+            ok = self.step_ok[modes[pending], landed] | (landed == predicted[pending])
             actions[pending[ok]] = step[ok]
             pending = pending[~ok]
         return actions
