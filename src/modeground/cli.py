@@ -219,6 +219,9 @@ def _print_plan(result, backend) -> None:
 def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
             modes: Optional[int] = typer.Option(None, help="generate a task with this many modes instead"),
             seed: int = typer.Option(0), ablations: bool = typer.Option(False, help="also run ablations and baselines"),
+            policies: bool = typer.Option(False, help="also evaluate BC, GLiDE+BC and GLiDE+Planning (Table 1)"),
+            episodes: int = typer.Option(1000, help="episodes per policy, setting and training seed"),
+            policy_seeds: int = typer.Option(10, help="training seeds of the policies"),
             epochs: Optional[int] = typer.Option(None), hypotheses: Optional[int] = typer.Option(None),
             backend: str = typer.Option("recorded", help="who writes the plan: " + _BACKEND_HELP),
             model: Optional[str] = typer.Option(None, help=_MODEL_HELP),
@@ -229,6 +232,7 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
     from modeground.envs.polygon_generator import generate_task
     from modeground.llm.planner import PlannerConfig
     from modeground.pipeline import NavRunConfig
+    from modeground.policies.evaluate import PolicyEvalConfig
     from modeground.pipeline import run_nav as run
 
     with _user_errors():
@@ -237,14 +241,82 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
         if modes is not None and modes < 2:
             raise InputError(f"option '--modes' is {modes}; expected at least 2")
         nav = _load_task(task) if task else generate_task(modes, seed)
+        if episodes < 1 or policy_seeds < 1:
+            raise InputError("options '--episodes' and '--policy-seeds' must be at least 1")
         config = NavRunConfig(modes=nav.num_modes, seed=seed, ablations=ablations,
                               train=_train_config(seed, epochs, hypotheses),
-                              planner=PlannerConfig(backend=backend, model=model, base_url=base_url))
+                              planner=PlannerConfig(backend=backend, model=model, base_url=base_url),
+                              policies=policies, policy=PolicyEvalConfig(episodes=episodes, seeds=policy_seeds))
         with _progress("", config.train.epochs) as update:
             results = run(nav, config, out, resume=resume, progress=update)
     summary = {k: results[k] for k in ("mode_overlap", "mode_miou", "label_accuracy", "train_seconds")}
     summary.update({f"{k}_overlap": v["mode_overlap"] for k, v in results.get("ablations", {}).items()})
+    for name, block in results.get("policies", {}).items():
+        summary.update({f"{name}_success": block["success"], f"{name}_success_perturbed": block["success_perturbed"]})
     print(json.dumps({k: round(v, 4) for k, v in summary.items()} | {"out": str(out)}))
+
+
+@app.command()
+def rollout(task: Path = typer.Option(..., help="nav task file"),
+            model: Path = typer.Option(..., help="model directory (the grounding classifier)"),
+            policy: str = typer.Option("glide_planning", help="bc | glide_bc | glide_planning"),
+            episodes: int = typer.Option(100), perturb: bool = typer.Option(False, help="external perturbations"),
+            seed: int = typer.Option(0), seeds: int = typer.Option(1, help="training seeds of the policy"),
+            demos: Optional[Path] = typer.Option(None, help="demonstrations (default: demos.npz beside MODEL)"),
+            max_steps: int = typer.Option(1500, help="steps before an episode times out"),
+            video: Optional[Path] = typer.Option(None, help="save episode --video-episode as .gif or .mp4"),
+            video_episode: int = typer.Option(0, help="which episode the video and --plot show"),
+            plot: Optional[Path] = typer.Option(None, help="save that episode as a figure (.png, .pdf)"),
+            out: Optional[Path] = typer.Option(None, help="write the results as JSON here too")) -> None:
+    """Run a policy for N episodes and report its success rate and its failures."""
+    from modeground.data import TrajectorySet
+    from modeground.policies.evaluate import METHODS, PolicyEvalConfig, make_policy, run_episodes, summarise
+    from modeground.pipeline import load_segmenter
+
+    with _user_errors():
+        if policy not in METHODS:
+            raise InputError(f"option '--policy' is {policy!r}; expected one of {', '.join(METHODS)}")
+        if min(episodes, seeds, max_steps) < 1 or not 0 <= video_episode < episodes:
+            raise InputError("options '--episodes', '--seeds', '--max-steps' must be >= 1 and "
+                             "'--video-episode' in 0..episodes-1")
+        if video is not None and video.suffix not in (".gif", ".mp4"):
+            raise InputError(f"option '--video' is {str(video)!r}; expected a .gif or .mp4 file")
+        nav = _load_task(task)
+        classifier, spec = load_segmenter(model)
+        spec = spec or nav.spec()
+        demo_path = demos or model.parent / "demos.npz"
+        if not demo_path.is_file():
+            raise InputError("no demonstrations here; give '--demos' (a trajectory file)", str(demo_path))
+        demo_states = TrajectorySet.load(demo_path).states
+        config = PolicyEvalConfig(episodes=episodes, seeds=seeds, max_steps=max_steps)
+        trained = make_policy(policy, classifier, spec, demo_states, nav, [seed * 1000 + s for s in range(seeds)],
+                              config)
+        result = run_episodes(nav, trained, classifier, config, seed, seeds, perturb, record=episodes)
+        summary = summarise(result, seeds, [m.name for m in spec.modes], spec.feasibility_matrix(), 10)
+        _save_episode_media(nav, classifier, result, summary, video_episode, video, plot, policy)
+        report = {"policy": policy, "episodes": episodes, "seeds": seeds, "perturb": perturb, "seed": seed, **summary}
+        if out is not None:
+            from modeground.io import write_json_atomic
+
+            write_json_atomic(out, report)
+    print(json.dumps({k: report[k] for k in ("policy", "episodes", "seeds", "perturb", "success", "stderr")}
+                     | {"failures": [f["text"] for f in report["failures"][:3]]}))
+
+
+def _save_episode_media(nav, classifier, result, summary, episode: int, video, plot, policy: str) -> None:
+    from modeground import plots
+
+    states = result.trajectories[episode, : result.lengths[episode]]
+    predicted = classifier.predict(states)
+    _, _, grid = nav.grid()
+    predicted_map = classifier.predict(grid)
+    failure = next((f for f in summary["failures"] if f["episode"] == episode), None)
+    if plot is not None:
+        title = failure["text"] if failure else f"{policy}: episode {episode} reached the goal"
+        step = failure["step"] if failure and not failure["timeout"] else None
+        plots.plot_episode(nav, states, predicted, plot, title, step, predicted_map)
+    if video is not None:
+        plots.save_episode_animation(nav, states, predicted, video, predicted_map)
 
 
 if __name__ == "__main__":

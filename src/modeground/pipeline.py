@@ -29,6 +29,7 @@ from modeground.grounding.train import TrainConfig, train_classifier
 from modeground.io import write_json_atomic
 from modeground.llm.planner import PlannerConfig, PlanResult, plan_task
 from modeground.perturb import augment
+from modeground.policies.evaluate import PolicyEvalConfig, evaluate_policies
 from modeground.spec import TaskSpec
 
 
@@ -99,6 +100,8 @@ class NavRunConfig:
     train: TrainConfig = field(default_factory=TrainConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     ablations: bool = False
+    policies: bool = False
+    policy: PolicyEvalConfig = field(default_factory=PolicyEvalConfig)
 
 
 def plan_nav(task: PolygonTask, planner: PlannerConfig) -> PlanResult:
@@ -155,6 +158,9 @@ def run_nav(task: PolygonTask, config: NavRunConfig, out: str | Path, resume: bo
             metrics = evaluate_grounding(task, ablated, ab_spec, test)
             results["ablations"][name] = {**metrics, "train_seconds": ab_summary["train_seconds"]}
             maps[name] = (ablated.predict(grid), metrics["mode_overlap"])
+    if config.policies:
+        results["policies"] = _evaluate_policies(task, model, spec, demos, config, out, maps["GLiDE"][0],
+                                                 progress=lambda name: progress(name, 0, 1) if progress else None)
     demo_modes = model.predict(demos.states)
     results["demo_segmentation_accuracy"] = float((demo_modes == task.true_modes(demos.states)).mean())
     results["peak_memory_mb"] = _peak_memory_mb()
@@ -166,6 +172,25 @@ def run_nav(task: PolygonTask, config: NavRunConfig, out: str | Path, resume: bo
     plots.plot_segmentation(demo_modes, task.true_modes(demos.states), task.num_modes, out / "segmentation.png")
     write_json_atomic(out / "results.json", results)
     return results
+
+
+def _evaluate_policies(task: PolygonTask, model, spec: TaskSpec, demos: TrajectorySet, config: NavRunConfig,
+                       out: Path, predicted_map: np.ndarray, progress) -> dict:
+    """The ``policies`` block; plots of the success rates and of each method's first
+    failing perturbed episode (or its first episode, when none failed)."""
+    from modeground import plots
+
+    block, runs = evaluate_policies(task, model, spec, demos.states, config.policy, config.seed, progress=progress)
+    plots.plot_policy_success(block, out / "policies.png")
+    for name, run in runs.items():
+        failed = [f for f in run.failures if f.episode < len(run.lengths)]
+        episode = failed[0].episode if failed else 0
+        states = run.trajectories[episode, : run.lengths[episode]]
+        step = failed[0].step if failed and not failed[0].timeout else None
+        title = failed[0].text([m.name for m in spec.modes], spec.feasibility_matrix()) if failed \
+            else f"{name}: episode 0 succeeded"
+        plots.plot_episode(task, states, model.predict(states), out / f"episode_{name}.png", title, step, predicted_map)
+    return block
 
 
 def _peak_memory_mb() -> float:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -26,9 +27,9 @@ def _save(fig, path: str | Path) -> None:
     plt.close(fig)
 
 
-def _draw_modes(ax, task: PolygonTask, modes: np.ndarray, resolution: int) -> None:
+def _draw_modes(ax, task: PolygonTask, modes: np.ndarray, resolution: int, alpha: float = 1.0) -> None:
     (x0, x1), (y0, y1) = task.bounds
-    ax.imshow(modes.reshape(resolution, resolution), origin="lower", extent=(x0, x1, y0, y1),
+    ax.imshow(modes.reshape(resolution, resolution), origin="lower", extent=(x0, x1, y0, y1), alpha=alpha,
               cmap=mode_colors(task.num_modes), vmin=0, vmax=task.num_modes - 1, interpolation="nearest")
     ax.set_aspect("equal")
     ax.set_xlim(x0, x1)
@@ -95,4 +96,78 @@ def plot_segmentation(predicted: np.ndarray, true: np.ndarray, num_modes: int, p
         ax.set_xticks([])
         ax.set_ylabel(f"demo {i}", fontsize=7, rotation=0, ha="right", va="center")
     axes[-1, 0].set_xlabel("time step")
+    _save(fig, path)
+
+
+def _draw_episode(ax, task: PolygonTask, states: np.ndarray, predicted: np.ndarray, jumps: np.ndarray) -> None:
+    """``states: (T, 2)`` as dots coloured by ``predicted: (T,)``; teleports (``jumps: (T-1,)
+    bool``, between t and t+1) dashed; true polygons outlined."""
+    for vertices in task.polygons:
+        closed = np.vstack([vertices, vertices[:1]])
+        ax.plot(closed[:, 0], closed[:, 1], "-", color="black", lw=0.8)
+    for t in np.flatnonzero(jumps):
+        ax.plot(states[t : t + 2, 0], states[t : t + 2, 1], "--", color="gray", lw=0.8)
+    ax.scatter(states[:, 0], states[:, 1], c=predicted, cmap=mode_colors(task.num_modes), vmin=0,
+               vmax=task.num_modes - 1, s=12, edgecolors="black", linewidths=0.3, zorder=3)
+    ax.plot(*states[0], "o", color="black", ms=6, zorder=4)
+
+
+def plot_episode(task: PolygonTask, states: np.ndarray, predicted: np.ndarray, path: str | Path,
+                 title: str, failure_step: int | None = None, predicted_map: np.ndarray | None = None,
+                 resolution: int = 200) -> None:
+    """One rollout over the classifier's mode map (``predicted_map: (R*R,)``, what the policy
+    sees), coloured by predicted mode, the step of an invalid transition marked."""
+    fig, ax = plt.subplots(figsize=(5.5, 5.5))
+    if predicted_map is not None:
+        _draw_modes(ax, task, predicted_map, resolution, alpha=0.35)
+    jumps = np.linalg.norm(np.diff(states, axis=0), axis=-1) > 0.2
+    _draw_episode(ax, task, states, predicted, jumps)
+    if failure_step is not None:
+        ax.plot(*states[failure_step], "X", color="red", ms=14, mec="black", zorder=5)
+    ax.set_title("\n".join(textwrap.wrap(title, 70)), fontsize=8)
+    _save(fig, path)
+
+
+def save_episode_animation(task: PolygonTask, states: np.ndarray, predicted: np.ndarray, path: str | Path,
+                           predicted_map: np.ndarray | None = None, frames: int = 120, resolution: int = 200) -> None:
+    """A GIF (or MP4, with ffmpeg installed) of one rollout ``states: (T, 2)``."""
+    from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
+
+    path = Path(path)
+    if path.suffix not in (".gif", ".mp4"):
+        raise ValueError("a video must be .gif or .mp4")
+    fig, ax = plt.subplots(figsize=(5, 5))
+    if predicted_map is not None:
+        _draw_modes(ax, task, predicted_map, resolution, alpha=0.35)
+    (x0, x1), (y0, y1) = task.bounds
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ends = np.unique(np.linspace(1, len(states), min(frames, len(states))).astype(int))
+    jumps = np.linalg.norm(np.diff(states, axis=0), axis=-1) > 0.2
+
+    def draw(end: int):
+        for artist in list(ax.lines) + list(ax.collections):
+            artist.remove()
+        _draw_episode(ax, task, states[:end], predicted[:end], jumps[: end - 1])
+        ax.set_title(f"step {end - 1}, predicted mode {predicted[end - 1]}", fontsize=9)
+
+    animation = FuncAnimation(fig, draw, frames=ends)
+    writer = PillowWriter(fps=20) if path.suffix == ".gif" else FFMpegWriter(fps=20)
+    with atomic_path(path) as tmp:
+        animation.save(str(tmp), writer=writer)
+    plt.close(fig)
+
+
+def plot_policy_success(block: dict, path: str | Path) -> None:
+    """Success with and without perturbations per method, standard errors as bars."""
+    names = list(block)
+    x = np.arange(len(names))
+    fig, ax = plt.subplots(figsize=(1.6 * len(names) + 2, 3.5))
+    for offset, key, label in ((-0.2, "", "unperturbed"), (0.2, "_perturbed", "perturbed")):
+        ax.bar(x + offset, [block[n][f"success{key}"] for n in names], width=0.4, label=label,
+               yerr=[block[n][f"stderr{key}"] for n in names], capsize=3)
+    ax.set_xticks(x, names)
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("success rate")
+    ax.legend(loc="lower right", fontsize=8)
     _save(fig, path)

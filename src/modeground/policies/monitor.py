@@ -22,13 +22,18 @@ class Failure:
     predicted_from: int | None = None
     predicted_to: int | None = None
     timeout: bool = False
+    seed: int = 0  # which trained policy (training seed index) ran the episode
+
+    @property
+    def _episode(self) -> str:
+        return f"episode {self.episode}" + (f" (policy seed {self.seed})" if self.seed else "")
 
     def text(self, mode_names: list[str], feasibility: np.ndarray | None = None) -> str:
         x, y = self.position
         if self.timeout:
-            return (f"episode {self.episode}: did not reach the goal in {self.step} steps; it was last in "
+            return (f"{self._episode}: did not reach the goal in {self.step} steps; it was last in "
                     f"{mode_names[self.true_to]} at ({x:.2f}, {y:.2f})")
-        text = (f"episode {self.episode}: invalid transition {mode_names[self.true_from]} -> "
+        text = (f"{self._episode}: invalid transition {mode_names[self.true_from]} -> "
                 f"{mode_names[self.true_to]} at step {self.step}, at ({x:.2f}, {y:.2f})")
         if self.predicted_from is not None:
             text += f"; the classifier saw {mode_names[self.predicted_from]} -> {mode_names[self.predicted_to]}"
@@ -43,12 +48,13 @@ class Failure:
 
 
 def track_modes(believed: np.ndarray, predicted: np.ndarray, pushed: np.ndarray, feasibility: np.ndarray) -> np.ndarray:
-    """The mode each episode is in now: the classifier's ``predicted: (E,)`` where the plan
-    allows the move from ``believed: (E,)`` (``feasibility == 0``) or an external push moved
-    the agent (``pushed: (E,) bool``); otherwise the prediction contradicts the plan, is
-    taken for a misplaced boundary, and ``believed`` stays."""
-    trusted = pushed | (feasibility[believed, predicted] == 0)
-    return np.where(trusted, predicted, believed)
+    """The mode each episode is in now, from ``believed: (E,)`` and the classifier's
+    ``predicted: (E,)``: the prediction where the plan allows the move (``feasibility == 0``).
+    A move the plan forbids is taken for a misplaced boundary (``believed`` stays), unless an
+    external push moved the agent (``pushed: (E,) bool``): then the agent has lost track and
+    starts the plan over from its first mode, the safe reading of any state."""
+    feasible = feasibility[believed, predicted] == 0
+    return np.where(feasible, predicted, np.where(pushed, 0, believed))
 
 
 def first_invalid_transition(modes: np.ndarray, allowed: np.ndarray) -> int | None:

@@ -1,0 +1,99 @@
+"""The paper's Table 1: success rates of BC, GLiDE+BC and GLiDE+Planning, with and
+without external perturbations, neural policies over several training seeds.
+
+All seeds' episodes run as one batch: episode e of seed s is episode e of every other
+seed too (the same start and the same perturbations), so methods and seeds differ only
+in what they do.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+from typing import Callable
+
+import numpy as np
+
+from modeground.envs.polygon import PolygonTask
+from modeground.envs.polygon_rollout import EpisodeDraws, PerturbationConfig
+from modeground.policies.bc import BCConfig, BCPolicy
+from modeground.policies.mode_bc import AttractorConfig, ModeBCPolicy
+from modeground.policies.planner import PlannerConfig, PlanningPolicy
+from modeground.policies.rollout import Policy, RolloutResult, rollout
+from modeground.spec import TaskSpec
+
+METHODS = ("bc", "glide_bc", "glide_planning")
+
+
+@dataclass(frozen=True)
+class PolicyEvalConfig:
+    episodes: int = 1000
+    seeds: int = 10
+    max_steps: int = 1500
+    failures_kept: int = 10  # failure explanations written per method and setting
+    bc: BCConfig = field(default_factory=BCConfig)
+    attractor: AttractorConfig = field(default_factory=AttractorConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    perturbation: PerturbationConfig = field(default_factory=PerturbationConfig)
+
+
+def make_policy(name: str, classifier, spec: TaskSpec, demos: np.ndarray, task: PolygonTask, seeds: list[int],
+                config: PolicyEvalConfig) -> Policy:
+    """``demos: (M, T, 2)`` successful demonstrations; one trained policy per seed."""
+    if name == "bc":
+        return BCPolicy(demos, seeds, config.bc)
+    if name == "glide_bc":
+        return ModeBCPolicy(classifier, demos, seeds, config.bc, config.attractor)
+    if name == "glide_planning":
+        return PlanningPolicy(classifier, spec.feasibility_matrix(), demos, task.bounds, seeds, config.planner)
+    raise ValueError(f"unknown policy {name!r}; expected one of {', '.join(METHODS)}")
+
+
+def run_episodes(task: PolygonTask, policy: Policy, classifier, config: PolicyEvalConfig, seed: int, seeds: int,
+                 perturb: bool, record: int = 0) -> RolloutResult:
+    """``config.episodes`` episodes for each of ``seeds`` trained policies, batched."""
+    draws = EpisodeDraws.draw(task, config.episodes, seed, config.perturbation)
+    members = np.repeat(np.arange(seeds), config.episodes)
+    return rollout(task, policy, draws[np.tile(np.arange(config.episodes), seeds)], members, perturb,
+                   config.max_steps, classifier, record, config.perturbation)
+
+
+def summarise(result: RolloutResult, seeds: int, names: list[str], feasibility: np.ndarray, kept: int) -> dict:
+    per_seed = result.success.reshape(seeds, -1).mean(1)
+    episodes = result.success.size // seeds
+    if seeds > 1:
+        stderr = float(per_seed.std(ddof=1) / np.sqrt(seeds))
+    else:  # one seed: the binomial standard error over its episodes
+        stderr = float(np.sqrt(per_seed[0] * (1 - per_seed[0]) / episodes))
+    failures = [replace(f, episode=f.episode % episodes, seed=f.episode // episodes) for f in result.failures[:kept]]
+    return {"success": float(per_seed.mean()), "stderr": stderr, "per_seed": per_seed.round(4).tolist(),
+            "mean_steps": float(result.steps.mean()), "failures": [f.to_dict(names, feasibility) for f in failures]}
+
+
+def evaluate_policies(task: PolygonTask, classifier, spec: TaskSpec, demos: np.ndarray, config: PolicyEvalConfig,
+                      seed: int = 0, methods=METHODS,
+                      progress: Callable[[str], None] | None = None) -> tuple[dict, dict[str, RolloutResult]]:
+    """The ``policies`` block of ``results.json`` and each method's perturbed rollout
+    (its first episodes recorded, for plots)."""
+    names = [m.name for m in spec.modes]
+    feasibility = spec.feasibility_matrix()
+    seeds = [seed * 1000 + s for s in range(config.seeds)]
+    block, perturbed_runs = {}, {}
+    for name in methods:
+        if progress:
+            progress(name)
+        started = time.perf_counter()
+        policy = make_policy(name, classifier, spec, demos, task, seeds, config)
+        trained = time.perf_counter()
+        plain = run_episodes(task, policy, classifier, config, seed, len(seeds), perturb=False)
+        pushed = run_episodes(task, policy, classifier, config, seed, len(seeds), perturb=True,
+                              record=config.episodes)
+        a, b = (summarise(r, len(seeds), names, feasibility, config.failures_kept) for r in (plain, pushed))
+        block[name] = {"success": a["success"], "success_perturbed": b["success"], "stderr": a["stderr"],
+                       "stderr_perturbed": b["stderr"], "episodes": config.episodes, "seeds": len(seeds),
+                       "per_seed": a["per_seed"], "per_seed_perturbed": b["per_seed"],
+                       "mean_steps": a["mean_steps"], "mean_steps_perturbed": b["mean_steps"],
+                       "failures": a["failures"], "failures_perturbed": b["failures"],
+                       "train_seconds": trained - started, "rollout_seconds": time.perf_counter() - trained}
+        perturbed_runs[name] = pushed
+    return block, perturbed_runs
