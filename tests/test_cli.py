@@ -44,13 +44,19 @@ def test_end_to_end_small(tmp_path):
 
 def test_run_nav_writes_results_and_plots(tmp_path):
     out = tmp_path / "run"
-    result = run("run", "nav", "--modes", 3, "--seed", 2, "--epochs", 6, "--hypotheses", 2, "--ablations", "--out", out)
+    result = run("run", "nav", "--modes", 3, "--seed", 2, "--epochs", 6, "--hypotheses", 2, "--ablations",
+                 "--policies", "--episodes", 10, "--policy-seeds", 2, "--out", out)
     assert result.exit_code == 0, result.output
     results = json.loads((out / "results.json").read_text())
     for key in ("mode_overlap", "mode_miou", "label_accuracy", "train_seconds", "seed", "version"):
         assert key in results
     assert set(results["ablations"]) == {"no_counterfactual", "wrong_feasibility", "no_prediction_losses", "kmeans"}
-    for plot in ("task.png", "replays.png", "mode_map.png", "segmentation.png", "ablations.png"):
+    assert set(results["policies"]) == {"bc", "glide_bc", "glide_planning"}
+    for block in results["policies"].values():
+        assert {"success", "success_perturbed", "stderr", "stderr_perturbed", "episodes"} <= set(block)
+        assert block["episodes"] == 10 and len(block["per_seed"]) == 2 and 0 <= block["success"] <= 1
+    for plot in ("task.png", "replays.png", "mode_map.png", "segmentation.png", "ablations.png", "policies.png",
+                 "episode_bc.png", "episode_glide_bc.png", "episode_glide_planning.png"):
         assert (out / plot).stat().st_size > 1000
     config = json.loads((out / "config.json").read_text())
     assert config["seed"] == 2 and config["planner"]["backend"] == "recorded"
@@ -134,3 +140,20 @@ def test_plan_rejects_bad_options_and_writes_nothing(tmp_path):
         result = run(*case, "--out", out)
         assert result.exit_code == 2, (case, result.output)
         assert "Traceback" not in result.output and not out.exists()
+
+
+def test_rollout_command(tmp_path):
+    out = tmp_path / "run"
+    assert run("run", "nav", "--modes", 3, "--seed", 1, "--epochs", 30, "--hypotheses", 2, "--out", out).exit_code == 0
+    args = ["rollout", "--task", out / "task.json", "--model", out / "model", "--episodes", 6, "--perturb"]
+    result = run(*args, "--plot", tmp_path / "episode.png", "--video", tmp_path / "episode.gif",
+                 "--out", tmp_path / "rollout.json")
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.output)
+    assert summary["policy"] == "glide_planning" and summary["episodes"] == 6 and summary["perturb"]
+    report = json.loads((tmp_path / "rollout.json").read_text())
+    assert len(report["per_seed"]) == 1 and all("text" in f for f in report["failures"])
+    assert (tmp_path / "episode.png").stat().st_size > 1000 and (tmp_path / "episode.gif").stat().st_size > 1000
+    for bad in (["--policy", "dagger"], ["--video", tmp_path / "v.avi"], ["--demos", tmp_path / "none.npz"]):
+        result = run(*args, *bad)
+        assert result.exit_code == 2 and "Traceback" not in result.output, (bad, result.output)

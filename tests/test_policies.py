@@ -1,0 +1,142 @@
+"""Policies, rollouts, the perturbation schedule and failure explanations on small tasks."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from modeground.envs.polygon import PolygonTask, allowed_transitions
+from modeground.envs.polygon_demos import scripted_demos
+from modeground.envs.polygon_env import PolygonNavEnv
+from modeground.envs.polygon_rollout import EpisodeDraws, NavBatch, PerturbationConfig, clip_actions
+from modeground.grounding.train import TrainConfig, train_classifier
+from modeground.perturb import augment
+from modeground.policies.evaluate import METHODS, PolicyEvalConfig, make_policy, run_episodes
+from modeground.policies.mode_bc import pseudo_attractors
+from modeground.policies.monitor import explain_trajectory, track_modes
+from modeground.policies.rollout import rollout
+
+
+@pytest.fixture(scope="module")
+def trained():
+    """Two 4 x 4 squares side by side (3 modes) and a classifier trained on them."""
+    polygons = [[[-1, -3], [3, -3], [3, 1], [-1, 1]], [[3, -3], [7, -3], [7, 1], [3, 1]]]
+    task = PolygonTask(np.array([[-8, 8], [-8, 8]]), [np.array(p, float) for p in polygons])
+    demos = scripted_demos(task, 4, seed=0)
+    data, _ = augment(demos, task.success, task.bounds, 150, 150, seed=0)
+    config = replace(TrainConfig(), epochs=120, hypotheses=2, race_epochs=20, anneal_epochs=20)
+    model, _ = train_classifier(data, task.spec().feasibility_matrix(), config)
+    return task, demos.states, model
+
+
+@pytest.mark.parametrize("name", METHODS)
+def test_each_policy_reaches_the_goal(trained, name):
+    task, demos, model = trained
+    config = PolicyEvalConfig(episodes=8, seeds=1, max_steps=600)
+    policy = make_policy(name, model, task.spec(), demos, task, [0], config)
+    result = run_episodes(task, policy, model, config, seed=0, seeds=1, perturb=False, record=8)
+    assert result.success[1], result.failures  # a fixed episode
+    if name == "glide_planning":
+        assert result.success.mean() >= 0.75
+    goal = task.true_modes(result.trajectories[1, result.lengths[1] - 1])
+    assert goal == task.goal_mode
+
+
+class ToPolygonOne:
+    """Walks to the first polygon's centre and stays: leaves the start mode, never finishes."""
+
+    name = "to_polygon_one"
+
+    def __init__(self, task: PolygonTask):
+        self.target = task.polygons[0].mean(0)
+
+    def reset(self, members, states):
+        pass
+
+    def act(self, index, states):
+        return (self.target - states).clip(-0.1, 0.1)
+
+
+def test_perturbations_follow_the_rules(square_task):
+    config = PerturbationConfig(probability=0.2, min_gap=100, max_count=3)
+    draws = EpisodeDraws.draw(square_task, 30, seed=4, perturbation=config)
+    batch = NavBatch(square_task, draws, perturb=True, max_steps=700, perturbation=config)
+    policy = ToPolygonOne(square_task)
+    positions, moved_modes = [batch.states.copy()], [batch.modes.copy()]  # moved: before any teleport
+    while len(index := batch.running):
+        actions = policy.act(index, batch.states[index])
+        moved = np.clip(batch.states[index] + clip_actions(actions), -8, 8)
+        step_modes = batch.modes.copy()
+        step_modes[index] = square_task.true_modes(moved)
+        batch.step(index, actions)
+        positions.append(batch.states.copy())
+        moved_modes.append(step_modes)
+    modes = np.array(moved_modes)
+    per_episode = {}
+    for episode, step in batch.teleports:
+        per_episode.setdefault(episode, []).append(step)
+    assert per_episode and max(len(v) for v in per_episode.values()) == 3  # some reach the cap, none pass it
+    for episode, steps in per_episode.items():
+        assert np.all(np.diff(steps) >= 100)
+        first_left = np.flatnonzero(modes[:, episode] != 0)[0]
+        assert steps[0] >= first_left  # only once the agent has left the start mode
+        for n, step in enumerate(steps):
+            landed = positions[step][episode]
+            assert square_task.true_modes(landed) == 0
+            assert np.allclose(landed, draws.targets[episode, n])  # the episode's own draws
+    unperturbed = NavBatch(square_task, draws, perturb=False, max_steps=700, perturbation=config)
+    while len(index := unperturbed.running):
+        unperturbed.step(index, policy.act(index, unperturbed.states[index]))
+    assert unperturbed.teleports == []
+
+
+def test_batched_and_single_episode_rollouts_agree(trained):
+    task, demos, model = trained
+    draws = EpisodeDraws.draw(task, 6, seed=3)
+    for name in ("glide_bc", "glide_planning"):
+        policy = make_policy(name, model, task.spec(), demos, task, [0], PolicyEvalConfig())
+        batched = rollout(task, policy, draws, perturb=True, max_steps=800, record=6)
+        for episode in (0, 3, 5):
+            env = PolygonNavEnv(task, max_steps=800)
+            state, _ = env.reset(options={"draws": draws[episode:episode + 1], "perturb": True})
+            policy.reset(np.zeros(1, dtype=np.int64), state[None])
+            states, done = [state], False
+            while not done:
+                state, _, terminated, truncated, info = env.step(policy.act(np.zeros(1, dtype=np.int64), state[None])[0])
+                states.append(state)
+                done = terminated or truncated
+            length = batched.lengths[episode]
+            assert len(states) == length and info["success"] == batched.success[episode]
+            # Same outcome; states equal up to the rounding of batched against single-row matmuls.
+            np.testing.assert_allclose(np.array(states), batched.trajectories[episode, :length], atol=1e-3)
+
+
+def test_failure_explanation_names_the_transition(square_task):
+    # free space -> square 1 -> straight into square 3 (skipping 2)
+    states = np.array([[-1.0, 1.0], [0.5, 1.0], [1.5, 1.0], [4.5, 1.0], [5.0, 1.0]])
+    true = square_task.true_modes(states)
+    failure = explain_trajectory(states, true, allowed_transitions(square_task.num_modes), episode=7,
+                                 predicted=np.array([0, 1, 1, 3, 3]))
+    assert (failure.step, failure.true_from, failure.true_to, failure.position) == (3, 1, 3, (4.5, 1.0))
+    names = [m.name for m in square_task.spec().modes]
+    text = failure.text(names, square_task.spec().feasibility_matrix())
+    assert "episode 7: invalid transition polygon_1 -> polygon_3 at step 3, at (4.50, 1.00)" in text
+    assert "which the plan forbids (skips 1 mode)" in text
+    fine = np.array([[-1.0, 1.0], [1.0, 1.0], [3.0, 1.0], [5.0, 1.0]])
+    assert explain_trajectory(fine, square_task.true_modes(fine), allowed_transitions(4)) is None
+
+
+def test_mode_tracking_trusts_the_plan_over_the_classifier():
+    feasibility = np.array([[0, 0, -1], [0, 0, 0], [0, 0, 0]])
+    believed = np.array([0, 0, 1, 0, 1])
+    predicted = np.array([1, 2, 2, 2, 0])
+    pushed = np.array([False, False, False, True, False])
+    # 0->1 allowed; 0->2 forbidden: stay; 1->2 allowed; pushed into a forbidden jump: start over; 1->0 allowed
+    np.testing.assert_array_equal(track_modes(believed, predicted, pushed, feasibility), [1, 0, 2, 0, 0])
+
+
+def test_pseudo_attractors_by_hand():
+    demos = np.array([[[0, 0], [1, 0], [2, 0], [3, 0]], [[0, 2], [1, 2], [3, 2], [4, 2]]], dtype=float)
+    modes = np.array([[0, 1, 1, 2], [0, 0, 1, 2]])
+    attractors = pseudo_attractors(demos, modes, 3)
+    np.testing.assert_allclose(attractors, [[2, 1], [3.5, 1], [3.5, 1]])  # entries into 1 and 2; final states
