@@ -17,7 +17,7 @@ import numpy as np
 from modeground.envs.polygon import PolygonTask
 from modeground.envs.polygon_rollout import EpisodeDraws, PerturbationConfig
 from modeground.policies.bc import BCConfig, BCPolicy
-from modeground.policies.mode_bc import AttractorConfig, ModeBCPolicy
+from modeground.policies.mode_bc import ModeBCConfig, ModeBCPolicy
 from modeground.policies.planner import PlannerConfig, PlanningPolicy
 from modeground.policies.rollout import Policy, RolloutResult, rollout
 from modeground.spec import TaskSpec
@@ -32,7 +32,7 @@ class PolicyEvalConfig:
     max_steps: int = 1500
     failures_kept: int = 10  # failure explanations written per method and setting
     bc: BCConfig = field(default_factory=BCConfig)
-    attractor: AttractorConfig = field(default_factory=AttractorConfig)
+    mode_bc: ModeBCConfig = field(default_factory=ModeBCConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     perturbation: PerturbationConfig = field(default_factory=PerturbationConfig)
 
@@ -43,7 +43,7 @@ def make_policy(name: str, classifier, spec: TaskSpec, demos: np.ndarray, task: 
     if name == "bc":
         return BCPolicy(demos, seeds, config.bc)
     if name == "glide_bc":
-        return ModeBCPolicy(classifier, demos, seeds, config.bc, config.attractor)
+        return ModeBCPolicy(classifier, spec.feasibility_matrix(), demos, task.bounds, seeds, config.bc, config.mode_bc)
     if name == "glide_planning":
         return PlanningPolicy(classifier, spec.feasibility_matrix(), demos, task.bounds, seeds, config.planner)
     raise ValueError(f"unknown policy {name!r}; expected one of {', '.join(METHODS)}")

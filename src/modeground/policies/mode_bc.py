@@ -5,6 +5,12 @@ The pseudo-attractor of mode k is the mean state at which demonstrations enter m
 from mode k (for the goal mode: the mean final state). Far from the demonstrations of
 the current mode (farther than ``threshold``), the action is a weighted sum of the mode's
 BC action and a full step toward the attractor (paper, "Mode-Based Motion Generation").
+
+Two run-time uses of the classifier beyond the paper's, on by default (``ModeBCConfig``):
+the current mode is the classifier's prediction filtered by the plan
+(:func:`~modeground.policies.monitor.track_modes`), and an action whose landing state the
+classifier puts in a mode the plan does not allow next is turned until it does not
+(:func:`~modeground.policies.monitor.guard_steps`).
 """
 
 from __future__ import annotations
@@ -16,6 +22,8 @@ from scipy.spatial import cKDTree
 
 from modeground.envs.polygon_rollout import MAX_STEP, clip_actions
 from modeground.policies.bc import BCConfig, demo_pairs, fit_regressors
+from modeground.policies.clearance import ClearanceMaps
+from modeground.policies.monitor import forward_steps, guard_steps, track_modes
 
 
 def pseudo_attractors(demos: np.ndarray, modes: np.ndarray, num_modes: int) -> np.ndarray:
@@ -42,9 +50,14 @@ def unit_toward(states: np.ndarray, targets: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class AttractorConfig:
+class ModeBCConfig:
     threshold: float = 1.0  # distance from the mode's demo states beyond which the attractor acts
     weight: float = 0.8  # the attractor's share of the action there
+    track: bool = True  # the mode follows the plan, not every prediction
+    guard: bool = True  # actions are turned away from modes the plan does not allow next
+    turn_degrees: float = 20.0
+    lookahead: int = 1  # steps ahead the guard checks
+    keep: float = 0.6  # distance the guard keeps from modes the plan does not allow next
 
 
 class ModeBCPolicy:
@@ -52,9 +65,11 @@ class ModeBCPolicy:
 
     name = "glide_bc"
 
-    def __init__(self, classifier, demos: np.ndarray, seeds: list[int], config: BCConfig = BCConfig(),
-                 attractor: AttractorConfig = AttractorConfig()):
-        self.classifier, self.attractor = classifier, attractor
+    def __init__(self, classifier, feasibility: np.ndarray, demos: np.ndarray, bounds: np.ndarray, seeds: list[int],
+                 config: BCConfig = BCConfig(), mode_config: ModeBCConfig = ModeBCConfig()):
+        self.classifier, self.config, self.feasibility = classifier, mode_config, feasibility
+        self.allowed = forward_steps(feasibility)
+        self.clearance = ClearanceMaps(classifier, bounds, self.allowed) if mode_config.guard else None
         self.num_modes = classifier.config.num_modes
         demo_modes = classifier.predict(demos)
         x, y = demo_pairs(demos)
@@ -71,17 +86,29 @@ class ModeBCPolicy:
 
     def reset(self, members: np.ndarray, states: np.ndarray) -> None:
         self.members = members
-        self.modes = self.classifier.predict(states)
+        self.modes = np.zeros(len(states), dtype=np.int64)  # every episode starts in the plan's first mode
+        self.expected = states.copy()
+        self.turns = np.zeros(len(states))  # the guard's last turn per episode
 
     def act(self, index: np.ndarray, states: np.ndarray) -> np.ndarray:
-        modes = self.classifier.predict(states)
+        predicted = self.classifier.predict(states)
+        if self.config.track:
+            pushed = np.linalg.norm(states - self.expected[index], axis=-1) > 2 * MAX_STEP
+            modes = track_modes(self.modes[index], predicted, pushed, self.feasibility)
+        else:
+            modes = predicted
         self.modes[index] = modes
         actions = clip_actions(self.model.predict(states, self.members[index] * self.num_modes + modes))
         distance = np.zeros(len(states))
         for k in np.unique(modes):
             rows = modes == k
             distance[rows] = self.trees[k].query(states[rows])[0]
-        far = distance > self.attractor.threshold
+        far = distance > self.config.threshold
         pull = MAX_STEP * unit_toward(states[far], self.attractors[modes[far]])
-        actions[far] = (1 - self.attractor.weight) * actions[far] + self.attractor.weight * pull
+        actions[far] = (1 - self.config.weight) * actions[far] + self.config.weight * pull
+        if self.config.guard:
+            actions, self.turns[index] = guard_steps(self.classifier, states, actions, modes, predicted, self.allowed,
+                                                     self.turns[index], self.config.turn_degrees, self.config.lookahead,
+                                                     self.clearance, self.config.keep)
+        self.expected[index] = states + actions
         return actions

@@ -16,11 +16,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import distance_transform_edt
 
 from modeground.envs.polygon_rollout import MAX_STEP
+from modeground.policies.clearance import ClearanceMaps
 from modeground.policies.mode_bc import pseudo_attractors, unit_toward
-from modeground.policies.monitor import track_modes
+from modeground.policies.monitor import forward_steps, guard_steps, track_modes
 
 
 @dataclass(frozen=True)
@@ -35,38 +35,18 @@ class PlannerConfig:
     turn_degrees: float = 20.0  # potential-field step turned in these increments when blocked
 
 
-class ClearanceMap:
-    """Distance from each state to the nearest state the classifier assigns to a mode
-    outside ``allowed_modes`` (negative inside such a mode), on a grid over ``bounds``."""
-
-    def __init__(self, classifier, bounds: np.ndarray, allowed_modes: np.ndarray, resolution: float):
-        self.low, self.resolution = bounds[:, 0].astype(np.float32), resolution
-        xs = np.arange(bounds[0, 0], bounds[0, 1] + resolution / 2, resolution)
-        ys = np.arange(bounds[1, 0], bounds[1, 1] + resolution / 2, resolution)
-        gx, gy = np.meshgrid(xs, ys, indexing="ij")
-        modes = classifier.predict(np.stack([gx, gy], axis=-1).astype(np.float32))
-        forbidden = ~np.isin(modes, allowed_modes)
-        if forbidden.all() or not forbidden.any():
-            self.distance = np.full(forbidden.shape, -np.inf if forbidden.all() else np.inf)
-        else:  # signed: negative inside forbidden modes, so there is a way out of them too
-            self.distance = (distance_transform_edt(~forbidden) - distance_transform_edt(forbidden)) * resolution
-
-    def __call__(self, points: np.ndarray) -> np.ndarray:
-        """``points: (..., 2)`` -> ``(...)`` clearance (the nearest grid cell's)."""
-        cells = np.rint((np.asarray(points) - self.low) / self.resolution).astype(np.int64)
-        i = np.clip(cells[..., 0], 0, self.distance.shape[0] - 1)
-        j = np.clip(cells[..., 1], 0, self.distance.shape[1] - 1)
-        return self.distance[i, j]
-
-
 class FreeSpaceRegion:
     """Where the tree may go: clearance from forbidden modes of at least ``clearance``,
     shrinking toward the root as ``root clearance + slope * distance to the root``, so the
     tree can reach an entry point that lies close to a forbidden mode."""
 
-    def __init__(self, clearance: ClearanceMap, root: np.ndarray, config: PlannerConfig):
-        self.map, self.root, self.config = clearance, root, config
-        self.root_clearance = float(clearance(root[None])[0])
+    def __init__(self, clearance: ClearanceMaps, root: np.ndarray, config: PlannerConfig):
+        self.maps, self.root, self.config = clearance, root, config
+        self.root_clearance = float(self.map(root[None])[0])
+
+    def map(self, points: np.ndarray) -> np.ndarray:
+        """Clearance in free space (mode 0) at ``points: (..., 2)``."""
+        return self.maps(np.zeros((), dtype=np.int64), points)
 
     def required(self, points: np.ndarray, origin: np.ndarray | None = None) -> np.ndarray:
         """The clearance demanded at ``points: (..., 2)``; ``origin: (..., 2)`` (a state to be
@@ -88,7 +68,7 @@ class FreeSpaceRegion:
 
     def escape(self, states: np.ndarray) -> np.ndarray:
         """Unit directions ``(N, 2)`` up the clearance map: away from the nearest forbidden mode."""
-        h = self.map.resolution * 2
+        h = self.maps.resolution * 2
         dx = self.map(states + [h, 0]) - self.map(states - [h, 0])
         dy = self.map(states + [0, h]) - self.map(states - [0, h])
         gradient = np.stack([dx, dy], axis=-1)
@@ -125,16 +105,15 @@ class PlanningPolicy:
                  seeds: list[int], config: PlannerConfig = PlannerConfig()):
         self.classifier, self.config = classifier, config
         k = len(feasibility)
-        # Forward modes reachable in one step (and staying); reversals are feasible but lose progress.
         self.feasibility = feasibility
-        self.step_ok = np.array([[m == i or (m > i and feasibility[i, m] == 0) for m in range(k)] for i in range(k)])
+        self.step_ok = forward_steps(feasibility)
         self.next_modes = [np.flatnonzero(row) for row in self.step_ok]
         demo_modes = classifier.predict(demos)
         self.attractors = pseudo_attractors(demos, demo_modes, k).astype(np.float32)
         self.centroids = np.stack([demos[demo_modes == m].mean(0) if (demo_modes == m).any() else self.attractors[m]
                                    for m in range(k)]).astype(np.float32)
-        self.region = FreeSpaceRegion(ClearanceMap(classifier, bounds, self.next_modes[0], config.resolution),
-                                      self.attractors[0], config)
+        self.clearance = ClearanceMaps(classifier, bounds, self.step_ok, config.resolution)
+        self.region = FreeSpaceRegion(self.clearance, self.attractors[0], config)
         grown = [grow_tree(self.region, bounds, config, seed) for seed in seeds]
         size = max(len(nodes) for nodes, _ in grown)
         self.nodes = np.stack([np.pad(n, ((0, size - len(n)), (0, 0)), constant_values=np.inf) for n, _ in grown])
@@ -218,25 +197,9 @@ class PlanningPolicy:
         near = np.linalg.norm(goals - states, axis=-1) < 3 * MAX_STEP
         onward = np.minimum(modes + 1, len(self.centroids) - 1)
         goals[near] = self.centroids[onward[near]]
-        heading = unit_toward(states, goals)
-        actions = np.zeros_like(states)
-        pending = np.arange(len(states))
-        for turn in _turns(self.config.turn_degrees):
-            if not len(pending):
-                break
-            c, s = np.cos(turn), np.sin(turn)
-            rotated = heading[pending] @ np.array([[c, s], [-s, c]], dtype=np.float32)
-            step = MAX_STEP * rotated
-            landed = self.classifier.predict(states[pending] + step)
-            ok = self.step_ok[modes[pending], landed] | (landed == predicted[pending])
-            actions[pending[ok]] = step[ok]
-            pending = pending[~ok]
-        return actions
-
-
-def _turns(increment_degrees: float) -> list[float]:
-    steps = int(180 // increment_degrees)
-    return [0.0] + [np.radians(sign * n * increment_degrees) for n in range(1, steps + 1) for sign in (1, -1)]
+        steps = MAX_STEP * unit_toward(states, goals)
+        return guard_steps(self.classifier, states, steps, modes, predicted, self.step_ok, np.zeros(len(states)),
+                           self.config.turn_degrees)[0]
 
 
 def _costs_to_root(nodes: np.ndarray, parents: np.ndarray) -> np.ndarray:
