@@ -2,13 +2,19 @@
 
 In the first mode (free space, not convex) the agent follows an RRT toward the first
 pseudo-attractor through states the classifier assigns to modes that may be entered from
-the first one. The tree is grown once per training seed from the attractor outward over
-the whole state space, so every start, and every state a perturbation throws the agent
-to, is joined to it by one checked segment and then follows parent links to the root.
-In a later mode k, a potential field pulls toward the attractor of mode k while every
-step must land in a state predicted as mode k or a feasible next mode (otherwise the
-step turns until it does). When the predicted mode changes unexpectedly (the agent was
-thrown back to free space) the agent replans: it joins the tree again.
+the first one, keeping ``clearance`` from the others (less near the root, which lies on
+the boundary with mode 1): the classifier's boundaries are off by a few tenths where no
+label pins them. The tree is grown once per training seed from the attractor outward
+over the whole state space, so every start, and every state a perturbation throws the
+agent to, is joined to it by one checked segment and then follows parent links to the
+root. In a later mode k, a potential field pulls toward the attractor of mode k while
+every step must land in a state predicted as mode k or a feasible next mode (otherwise
+the step turns until it does).
+
+The current mode is the classifier's prediction filtered by the plan
+(:func:`~modeground.policies.monitor.track_modes`). When it changes unexpectedly (the
+agent was thrown back to free space, or moved where its last action could not take it)
+the agent replans: it joins the tree again.
 """
 
 from __future__ import annotations
@@ -107,7 +113,6 @@ class PlanningPolicy:
         k = len(feasibility)
         self.feasibility = feasibility
         self.step_ok = forward_steps(feasibility)
-        self.next_modes = [np.flatnonzero(row) for row in self.step_ok]
         demo_modes = classifier.predict(demos)
         self.attractors = pseudo_attractors(demos, demo_modes, k).astype(np.float32)
         self.centroids = np.stack([demos[demo_modes == m].mean(0) if (demo_modes == m).any() else self.attractors[m]
@@ -119,13 +124,11 @@ class PlanningPolicy:
         self.nodes = np.stack([np.pad(n, ((0, size - len(n)), (0, 0)), constant_values=np.inf) for n, _ in grown])
         self.parents = np.stack([np.pad(p, (0, size - len(p)), constant_values=-1) for _, p in grown])
         self.costs = np.stack([_costs_to_root(n, p) for n, p in zip(self.nodes, self.parents)])
-        self.replans = None
 
     def reset(self, members: np.ndarray, states: np.ndarray) -> None:
         self.members = members
         self.modes = np.zeros(len(states), dtype=np.int64)  # every episode starts in the plan's first mode
         self.target = np.full(len(states), -1)  # the tree node an episode heads for (-1: none)
-        self.replans = np.zeros(len(states), dtype=np.int64)
         self.expected = states.copy()
         self._join(np.arange(len(states)), states)
 
@@ -152,7 +155,6 @@ class PlanningPolicy:
         modes = track_modes(previous, predicted, jumped, self.feasibility)
         thrown_back = (modes == 0) & ((previous != 0) | jumped)
         if thrown_back.any():
-            self.replans[index[thrown_back]] += 1
             self._join(index[thrown_back], states[thrown_back])
         self.modes[index] = modes
         actions = np.zeros_like(states)
