@@ -10,7 +10,7 @@ Two run-time uses of the classifier beyond the paper's, on by default (``ModeBCC
 the current mode is the classifier's prediction filtered by the plan
 (:func:`~modeground.policies.monitor.track_modes`), and an action whose landing state the
 classifier puts in a mode the plan does not allow next is turned until it does not
-(:func:`~modeground.policies.monitor.guard_steps`).
+(:func:`~modeground.policies.guard.guard_steps`).
 """
 
 from __future__ import annotations
@@ -23,7 +23,8 @@ from scipy.spatial import cKDTree
 from modeground.envs.polygon_rollout import MAX_STEP, clip_actions
 from modeground.policies.bc import BCConfig, demo_pairs, fit_regressors
 from modeground.policies.clearance import ClearanceMaps
-from modeground.policies.monitor import forward_steps, guard_steps, track_modes
+from modeground.policies.guard import forward_steps, guard_steps
+from modeground.policies.monitor import track_modes
 
 
 def pseudo_attractors(demos: np.ndarray, modes: np.ndarray, num_modes: int) -> np.ndarray:
@@ -55,8 +56,6 @@ class ModeBCConfig:
     weight: float = 0.8  # the attractor's share of the action there
     track: bool = True  # the mode follows the plan, not every prediction
     guard: bool = True  # actions are turned away from modes the plan does not allow next
-    turn_degrees: float = 20.0
-    lookahead: int = 1  # steps ahead the guard checks
     keep: float = 0.6  # distance the guard keeps from modes the plan does not allow next
 
 
@@ -108,7 +107,6 @@ class ModeBCPolicy:
         actions[far] = (1 - self.config.weight) * actions[far] + self.config.weight * pull
         if self.config.guard:
             actions, self.turns[index] = guard_steps(self.classifier, states, actions, modes, predicted, self.allowed,
-                                                     self.turns[index], self.config.turn_degrees, self.config.lookahead,
-                                                     self.clearance, self.config.keep)
+                                                     self.turns[index], self.clearance, self.config.keep)
         self.expected[index] = states + actions
         return actions

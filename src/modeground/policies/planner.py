@@ -26,7 +26,8 @@ import numpy as np
 from modeground.envs.polygon_rollout import MAX_STEP
 from modeground.policies.clearance import ClearanceMaps
 from modeground.policies.mode_bc import pseudo_attractors, unit_toward
-from modeground.policies.monitor import forward_steps, guard_steps, track_modes
+from modeground.policies.guard import forward_steps, guard_steps
+from modeground.policies.monitor import track_modes
 
 
 @dataclass(frozen=True)
@@ -201,7 +202,7 @@ class PlanningPolicy:
         goals[near] = self.centroids[onward[near]]
         steps = MAX_STEP * unit_toward(states, goals)
         return guard_steps(self.classifier, states, steps, modes, predicted, self.step_ok, np.zeros(len(states)),
-                           self.config.turn_degrees)[0]
+                           turn_degrees=self.config.turn_degrees)[0]
 
 
 def _costs_to_root(nodes: np.ndarray, parents: np.ndarray) -> np.ndarray:
