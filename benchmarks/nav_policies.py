@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import resource
+import statistics
 import subprocess
 import time
 from pathlib import Path
@@ -63,22 +64,27 @@ def _peak_mb() -> float:
 
 
 def table(args) -> None:
-    """Markdown in the paper's layout: methods as rows, K modes (and perturbed) as columns."""
+    """Markdown: the paper's layout (methods x K modes, mean over task seeds), then per task."""
     rows = json.loads(args.out.read_text())
-    keys = sorted({(r["modes"], r["seed"]) for r in rows})
-    head = " | ".join(f"{m} modes (seed {s})" for m, s in keys)
-    print(f"| method | {head} | {head.replace('modes', 'modes, perturbed')} |")
-    print("|---" * (1 + 2 * len(keys)) + "|")
-    by_key = {(r["modes"], r["seed"]): r for r in rows}
+    modes = sorted({r["modes"] for r in rows})
+    print("| method | " + " | ".join(f"{k} modes | {k} modes, perturbed" for k in modes) + " |")
+    print("|---" * (1 + 2 * len(modes)) + "|")
     for name in METHODS:
-        cells = [f"{by_key[k][name]['success']:.3f} ± {by_key[k][name]['stderr']:.3f}" for k in keys]
-        cells += [f"{by_key[k][name]['success_perturbed']:.3f} ± {by_key[k][name]['stderr_perturbed']:.3f}"
-                  for k in keys]
+        cells = []
+        for k in modes:
+            sel = [r[name] for r in rows if r["modes"] == k]
+            cells += [f"{statistics.mean(b['success'] for b in sel):.3f}",
+                      f"{statistics.mean(b['success_perturbed'] for b in sel):.3f}"]
         print(f"| {NAMES[name]} | " + " | ".join(cells) + " |")
-    for key in keys:
-        r = by_key[key]
-        print(f"{key[0]} modes, seed {key[1]}: overlap {r['mode_overlap']:.3f}, policy part {r['policy_seconds']:.0f} s "
-              f"(training {sum(r[n]['train_seconds'] for n in METHODS):.1f} s), peak {r['peak_memory_mb']:.0f} MB")
+    print()
+    print("| modes | seed | overlap | " + " | ".join(f"{NAMES[n]} | {NAMES[n]}, pert." for n in METHODS)
+          + " | policy s | peak MB |")
+    print("|---" * (5 + 2 * len(METHODS)) + "|")
+    for r in sorted(rows, key=lambda r: (r["modes"], r["seed"])):
+        cells = [f"{r[n][key]:.3f} ± {r[n]['stderr' + key[7:]]:.3f}" for n in METHODS
+                 for key in ("success", "success_perturbed")]
+        print(f"| {r['modes']} | {r['seed']} | {r['mode_overlap']:.3f} | " + " | ".join(cells)
+              + f" | {r['policy_seconds']:.0f} | {r['peak_memory_mb']:.0f} |")
 
 
 def main() -> None:
