@@ -183,7 +183,7 @@ def _evaluate_policies(task: PolygonTask, model, spec: TaskSpec, demos: Trajecto
     block, runs = evaluate_policies(task, model, spec, demos.states, config.policy, config.seed, progress=progress)
     plots.plot_policy_success(block, out / "policies.png")
     for name, run in runs.items():
-        failed = [f for f in run.failures if f.episode < len(run.lengths)]
+        failed = [f for f in run.failures if f.episode < len(run.trajectories)]  # recorded ones
         episode = failed[0].episode if failed else 0
         states = run.trajectories[episode, : run.lengths[episode]]
         step = failed[0].step if failed and not failed[0].timeout else None

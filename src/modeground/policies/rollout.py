@@ -24,9 +24,9 @@ class Policy(Protocol):
 
 @dataclass
 class RolloutResult:
-    """``status: (E,)`` NavBatch codes; ``steps: (E,)``; ``teleports: (E,)``; ``failures``
-    for every episode that did not succeed; ``trajectories: (R, T+1, 2)`` and ``lengths: (R,)``
-    for the first R episodes (NaN after their end)."""
+    """``status: (E,)`` NavBatch codes; ``steps: (E,)``; ``teleports: (E,)``; ``lengths: (E,)``
+    states per episode; ``failures`` for every episode that did not succeed;
+    ``trajectories: (R, max_steps+1, 2)`` for the first R episodes (NaN after their end)."""
 
     status: np.ndarray
     steps: np.ndarray
