@@ -59,7 +59,7 @@ def test_run_nav_writes_results_and_plots(tmp_path):
                  "episode_bc.png", "episode_glide_bc.png", "episode_glide_planning.png"):
         assert (out / plot).stat().st_size > 1000
     config = json.loads((out / "config.json").read_text())
-    assert config["seed"] == 2 and config["planner"]["backend"] == "recorded"
+    assert config["seed"] == 2 and config["llm"]["backend"] == "recorded"
     assert "<plan>" in (out / "plan_reply.txt").read_text()
     assert json.loads((out / "spec.json").read_text())["modes"][1]["name"] == "move_inside_polygon_1"
 

@@ -182,11 +182,11 @@ def plan(task: str = typer.Argument(..., help="the task in words, e.g. 'move the
          recorded_dir: Optional[Path] = typer.Option(None, help="your own directory of recorded replies"),
          out: Path = typer.Option(..., help="task spec file to write (JSON)")) -> None:
     """Ask an LLM for the task's modes, feasible transitions, features and goals."""
-    from modeground.llm.planner import PlannerConfig, plan_task
+    from modeground.llm.planner import LLMConfig, plan_task
     from modeground.llm.recordings import find_recording
 
     with _user_errors():
-        config = PlannerConfig(backend, model, base_url, repairs, timeout, retries,
+        config = LLMConfig(backend, model, base_url, repairs, timeout, retries,
                                str(recorded_dir) if recorded_dir else None, str(cache_dir) if cache_dir else None)
         backend_ = config.make_backend()
         names = features.split(",") if features is not None else list(find_recording(task, recorded_dir).features)
@@ -230,7 +230,7 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
             out: Path = typer.Option(..., help="run directory")) -> None:
     """The whole 2D loop: task, demos, perturbations, training, evaluation, plots."""
     from modeground.envs.polygon_generator import generate_task
-    from modeground.llm.planner import PlannerConfig
+    from modeground.llm.planner import LLMConfig
     from modeground.pipeline import NavRunConfig
     from modeground.policies.evaluate import PolicyEvalConfig
     from modeground.pipeline import run_nav as run
@@ -245,7 +245,7 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
             raise InputError("options '--episodes' and '--policy-seeds' must be at least 1")
         config = NavRunConfig(modes=nav.num_modes, seed=seed, ablations=ablations,
                               train=_train_config(seed, epochs, hypotheses),
-                              planner=PlannerConfig(backend=backend, model=model, base_url=base_url),
+                              llm=LLMConfig(backend=backend, model=model, base_url=base_url),
                               policies=policies, policy=PolicyEvalConfig(episodes=episodes, seeds=policy_seeds))
         with _progress("", config.train.epochs) as update:
             results = run(nav, config, out, resume=resume, progress=update)

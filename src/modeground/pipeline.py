@@ -27,7 +27,7 @@ from modeground.grounding.ablations import ABLATIONS, ablate
 from modeground.grounding.model import ModeClassifier
 from modeground.grounding.train import TrainConfig, train_classifier
 from modeground.io import write_json_atomic
-from modeground.llm.planner import PlannerConfig, PlanResult, plan_task
+from modeground.llm.planner import LLMConfig, PlanResult, plan_task
 from modeground.perturb import augment
 from modeground.policies.evaluate import PolicyEvalConfig, evaluate_policies
 from modeground.spec import TaskSpec
@@ -98,15 +98,15 @@ class NavRunConfig:
     n_test: int = 500
     perturbation: str = "detour"
     train: TrainConfig = field(default_factory=TrainConfig)
-    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    llm: LLMConfig = field(default_factory=LLMConfig)
     ablations: bool = False
     policies: bool = False
     policy: PolicyEvalConfig = field(default_factory=PolicyEvalConfig)
 
 
-def plan_nav(task: PolygonTask, planner: PlannerConfig) -> PlanResult:
+def plan_nav(task: PolygonTask, llm: LLMConfig) -> PlanResult:
     """The nav task's spec through the LLM path (the recorded replies by default)."""
-    result = plan_task(task.description(), FEATURES, planner.make_backend(), planner.make_cache(), planner.repairs)
+    result = plan_task(task.description(), FEATURES, llm.make_backend(), llm.make_cache(), llm.repairs)
     if result.spec.num_modes != task.num_modes:
         raise InputError(f"the plan has {result.spec.num_modes} steps, but the task has {task.num_modes} modes "
                          f"(free space and {task.num_modes - 1} polygons)")
@@ -119,7 +119,7 @@ def run_nav(task: PolygonTask, config: NavRunConfig, out: str | Path, resume: bo
     from modeground import plots
 
     out = Path(out)
-    plan = plan_nav(task, config.planner)
+    plan = plan_nav(task, config.llm)
     spec = plan.spec
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / "config.json", {"task": task.to_dict(), **asdict(config)})

@@ -16,7 +16,7 @@ from modeground.spec import TaskSpec
 
 
 @dataclass(frozen=True)
-class PlannerConfig:
+class LLMConfig:
     """Which model writes the plan; ``repairs``: how often a reply that does not parse is
     sent back with the parser's error; ``max_retries``: HTTP retries (429, 5xx, timeouts)."""
 
