@@ -73,15 +73,7 @@ class PolygonTask:
 
     def sample_free(self, rng: np.random.Generator, n: int, margin: float = 0.0) -> np.ndarray:
         """``(n, 2)`` uniform points in the bounds at least ``margin`` from every polygon."""
-        out = np.empty((0, 2))
-        union = shapely.union_all(self.shapes)
-        region = union.buffer(margin) if margin > 0 else union
-        shapely.prepare(region)
-        while len(out) < n:
-            pts = rng.uniform(self.bounds[:, 0], self.bounds[:, 1], size=(2 * n + 16, 2))
-            keep = ~shapely.intersects_xy(region, pts[:, 0], pts[:, 1])
-            out = np.concatenate([out, pts[keep]])
-        return out[:n]
+        return FreeSpaceSampler(self, margin).sample(rng, n, batch=2 * n + 16)
 
     def grid(self, resolution: int = 200) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The evaluation grid: ``xs: (R,)``, ``ys: (R,)``, ``points: (R*R, 2)`` (row-major in y)."""
@@ -126,6 +118,25 @@ class PolygonTask:
                 fail(f"field 'polygons[{i}]' must be a list of at least 3 [x, y] vertices")
         validate_polygons(polygons, fail)
         return cls(bounds, polygons)
+
+
+class FreeSpaceSampler:
+    """Uniform points of the bounds at least ``margin`` from every polygon; build it once
+    to draw many times (the buffered union is the costly part)."""
+
+    def __init__(self, task: PolygonTask, margin: float = 0.0):
+        self.bounds = task.bounds
+        union = shapely.union_all(task.shapes)
+        self.region = union.buffer(margin) if margin > 0 else union
+        shapely.prepare(self.region)
+
+    def sample(self, rng: np.random.Generator, n: int, batch: int | None = None) -> np.ndarray:
+        """``(n, 2)``, by rejection from rounds of ``batch`` (default ``n``) uniform draws."""
+        out = np.empty((0, 2))
+        while len(out) < n:
+            points = rng.uniform(self.bounds[:, 0], self.bounds[:, 1], size=(batch or n, 2))
+            out = np.concatenate([out, points[~shapely.intersects_xy(self.region, points[:, 0], points[:, 1])]])
+        return out[:n]
 
 
 def _as_array(value, shape, name, fail) -> np.ndarray:

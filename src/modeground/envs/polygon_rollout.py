@@ -16,9 +16,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import shapely
 
-from modeground.envs.polygon import PolygonTask, allowed_transitions
+from modeground.envs.polygon import FreeSpaceSampler, PolygonTask, allowed_transitions
 
 MAX_STEP = 0.1
 START_MARGIN = 0.1
@@ -29,24 +28,6 @@ class PerturbationConfig:
     probability: float = 0.03
     min_gap: int = 100
     max_count: int = 3
-
-
-class FreeSpaceSampler:
-    """Uniform points of the bounds at least ``margin`` from every polygon."""
-
-    def __init__(self, task: PolygonTask, margin: float = START_MARGIN):
-        self.bounds = task.bounds
-        union = shapely.union_all(task.shapes)
-        self.region = union.buffer(margin) if margin > 0 else union
-        shapely.prepare(self.region)
-
-    def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        """``(n, 2)``, drawn in batches of ``n``: same stream, same points."""
-        out = np.empty((0, 2))
-        while len(out) < n:
-            points = rng.uniform(self.bounds[:, 0], self.bounds[:, 1], size=(n, 2))
-            out = np.concatenate([out, points[~shapely.intersects_xy(self.region, points[:, 0], points[:, 1])]])
-        return out[:n]
 
 
 @dataclass
@@ -60,10 +41,10 @@ class EpisodeDraws:
 
     @classmethod
     def draw(cls, task: PolygonTask, episodes: int, seed: int,
-             perturbation: PerturbationConfig = PerturbationConfig(), first: int = 0) -> EpisodeDraws:
-        sampler = FreeSpaceSampler(task)
+             perturbation: PerturbationConfig = PerturbationConfig()) -> EpisodeDraws:
+        sampler = FreeSpaceSampler(task, START_MARGIN)
         starts, waits, targets = [], [], []
-        for episode in range(first, first + episodes):
+        for episode in range(episodes):
             rng = np.random.default_rng([seed, episode])
             starts.append(sampler.sample(rng, 1)[0])
             waits.append(rng.geometric(perturbation.probability, size=perturbation.max_count))
