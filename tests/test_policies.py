@@ -5,7 +5,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from modeground.envs.polygon import PolygonTask, allowed_transitions
+from modeground.envs.polygon import PolygonTask
 from modeground.envs.polygon_demos import scripted_demos
 from modeground.envs.polygon_env import PolygonNavEnv
 from modeground.envs.polygon_rollout import EpisodeDraws, NavBatch, PerturbationConfig, clip_actions
@@ -13,7 +13,7 @@ from modeground.grounding.train import TrainConfig, train_classifier
 from modeground.perturb import augment
 from modeground.policies.evaluate import METHODS, PolicyEvalConfig, make_policy, run_episodes
 from modeground.policies.mode_bc import pseudo_attractors
-from modeground.policies.monitor import explain_trajectory, track_modes
+from modeground.policies.monitor import track_modes
 from modeground.policies.rollout import rollout
 
 
@@ -111,19 +111,40 @@ def test_batched_and_single_episode_rollouts_agree(trained):
             np.testing.assert_allclose(np.array(states), batched.trajectories[episode, :length], atol=1e-3)
 
 
+class StraightDown:
+    """A hand-made failing trajectory: from free space above square 2 straight down into it."""
+
+    name = "straight_down"
+
+    def reset(self, members, states):
+        pass
+
+    def act(self, index, states):
+        return np.tile([0.0, -0.1], (len(index), 1))
+
+
+class TrueModes:
+    """A classifier that is always right, so the monitor's reading is known."""
+
+    def __init__(self, task):
+        self.predict = task.true_modes
+
+
 def test_failure_explanation_names_the_transition(square_task):
-    # free space -> square 1 -> straight into square 3 (skipping 2)
-    states = np.array([[-1.0, 1.0], [0.5, 1.0], [1.5, 1.0], [4.5, 1.0], [5.0, 1.0]])
-    true = square_task.true_modes(states)
-    failure = explain_trajectory(states, true, allowed_transitions(square_task.num_modes), episode=7,
-                                 predicted=np.array([0, 1, 1, 3, 3]))
-    assert (failure.step, failure.true_from, failure.true_to, failure.position) == (3, 1, 3, (4.5, 1.0))
+    draws = EpisodeDraws(np.array([[-6.0, 6.0], [3.0, 3.05]], dtype=np.float32), np.ones((2, 3), dtype=np.int64),
+                         np.zeros((2, 3, 2), dtype=np.float32))
+    result = rollout(square_task, StraightDown(), draws, max_steps=200, classifier=TrueModes(square_task), record=2)
+    assert list(result.status) == [NavBatch.TIMEOUT, NavBatch.INVALID]
+    timeout, failure = result.failures
+    assert timeout.timeout and timeout.step == 200
+    assert (failure.episode, failure.true_from, failure.true_to) == (1, 0, 2)
+    assert failure.step == 11 and failure.position[0] == 3.0 and 1.9 < failure.position[1] <= 2.0
+    assert (failure.predicted_from, failure.predicted_to) == (0, 2)
+    assert np.allclose(result.trajectories[1, failure.step], failure.position)
     names = [m.name for m in square_task.spec().modes]
     text = failure.text(names, square_task.spec().feasibility_matrix())
-    assert "episode 7: invalid transition polygon_1 -> polygon_3 at step 3, at (4.50, 1.00)" in text
-    assert "which the plan forbids (skips 1 mode)" in text
-    fine = np.array([[-1.0, 1.0], [1.0, 1.0], [3.0, 1.0], [5.0, 1.0]])
-    assert explain_trajectory(fine, square_task.true_modes(fine), allowed_transitions(4)) is None
+    assert text.startswith("episode 1: invalid transition free_space -> polygon_2 at step 11, at (3.00, 1.95)")
+    assert "the classifier saw free_space -> polygon_2, which the plan forbids (skips 1 mode)" in text
 
 
 def test_mode_tracking_trusts_the_plan_over_the_classifier():

@@ -55,22 +55,3 @@ def track_modes(believed: np.ndarray, predicted: np.ndarray, pushed: np.ndarray,
     starts the plan over from its first mode, the safe reading of any state."""
     feasible = feasibility[believed, predicted] == 0
     return np.where(feasible, predicted, np.where(pushed, 0, believed))
-
-
-def first_invalid_transition(modes: np.ndarray, allowed: np.ndarray) -> int | None:
-    """``modes: (T,)`` true modes -> the index t of the first state entered by a transition
-    ``modes[t-1] -> modes[t]`` that ``allowed: (K, K) bool`` forbids, or None."""
-    bad = np.flatnonzero(~allowed[modes[:-1], modes[1:]])
-    return int(bad[0]) + 1 if len(bad) else None
-
-
-def explain_trajectory(states: np.ndarray, true_modes: np.ndarray, allowed: np.ndarray, episode: int = 0,
-                       predicted: np.ndarray | None = None) -> Failure | None:
-    """The failure of a recorded trajectory ``states: (T, 2)`` with ``true_modes: (T,)``;
-    None if it makes no invalid transition."""
-    t = first_invalid_transition(true_modes, allowed)
-    if t is None:
-        return None
-    before, after = (None, None) if predicted is None else (int(predicted[t - 1]), int(predicted[t]))
-    return Failure(episode, t, int(true_modes[t - 1]), int(true_modes[t]), tuple(map(float, states[t])),
-                   before, after)

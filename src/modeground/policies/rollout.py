@@ -24,13 +24,12 @@ class Policy(Protocol):
 
 @dataclass
 class RolloutResult:
-    """``status: (E,)`` NavBatch codes; ``steps: (E,)``; ``teleports: (E,)``; ``lengths: (E,)``
+    """``status: (E,)`` NavBatch codes; ``steps: (E,)``; ``lengths: (E,)``
     states per episode; ``failures`` for every episode that did not succeed;
     ``trajectories: (R, max_steps+1, 2)`` for the first R episodes (NaN after their end)."""
 
     status: np.ndarray
     steps: np.ndarray
-    teleports: np.ndarray
     failures: list[Failure]
     trajectories: np.ndarray
     lengths: np.ndarray
@@ -57,9 +56,7 @@ def rollout(task: PolygonTask, policy: Policy, draws: EpisodeDraws, members: np.
         new = env.step(index, policy.act(index, env.states[index]))
         kept = index < record
         trajectories[index[kept], env.steps[index[kept]]] = new[kept]
-    teleports = np.bincount([e for e, _ in env.teleports], minlength=len(draws))
-    failures = _failures(env, before, classifier)
-    return RolloutResult(env.status, env.steps, teleports, failures, trajectories, np.minimum(env.steps, max_steps) + 1)
+    return RolloutResult(env.status, env.steps, _failures(env, before, classifier), trajectories, env.steps + 1)
 
 
 def _failures(env: NavBatch, before: np.ndarray, classifier) -> list[Failure]:
