@@ -293,7 +293,7 @@ def rollout(task: Path = typer.Option(..., help="nav task file"),
                               config)
         result = run_episodes(nav, trained, classifier, config, seed, seeds, perturb, record=episodes)
         summary = summarise(result, seeds, [m.name for m in spec.modes], spec.feasibility_matrix(), 10)
-        _save_episode_media(nav, classifier, result, summary, video_episode, video, plot, policy)
+        _save_episode_media(nav, classifier, spec, result, video_episode, video, plot, policy)
         report = {"policy": policy, "episodes": episodes, "seeds": seeds, "perturb": perturb, "seed": seed, **summary}
         if out is not None:
             from modeground.io import write_json_atomic
@@ -303,20 +303,17 @@ def rollout(task: Path = typer.Option(..., help="nav task file"),
                      | {"failures": [f["text"] for f in report["failures"][:3]]}))
 
 
-def _save_episode_media(nav, classifier, result, summary, episode: int, video, plot, policy: str) -> None:
+def _save_episode_media(nav, classifier, spec, result, episode: int, video, plot, policy: str) -> None:
     from modeground import plots
+    from modeground.pipeline import plot_rollout_episode
 
-    states = result.trajectories[episode, : result.lengths[episode]]
-    predicted = classifier.predict(states)
     _, _, grid = nav.grid()
     predicted_map = classifier.predict(grid)
-    failure = next((f for f in summary["failures"] if f["episode"] == episode), None)
     if plot is not None:
-        title = failure["text"] if failure else f"{policy}: episode {episode} reached the goal"
-        step = failure["step"] if failure and not failure["timeout"] else None
-        plots.plot_episode(nav, states, predicted, plot, title, step, predicted_map)
+        plot_rollout_episode(nav, classifier, spec, result, episode, plot, predicted_map, policy)
     if video is not None:
-        plots.save_episode_animation(nav, states, predicted, video, predicted_map)
+        states = result.trajectories[episode, : result.lengths[episode]]
+        plots.save_episode_animation(nav, states, classifier.predict(states), video, predicted_map)
 
 
 if __name__ == "__main__":

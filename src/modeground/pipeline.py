@@ -30,6 +30,7 @@ from modeground.io import write_json_atomic
 from modeground.llm.planner import LLMConfig, PlanResult, plan_task
 from modeground.perturb import augment
 from modeground.policies.evaluate import PolicyEvalConfig, evaluate_policies
+from modeground.policies.rollout import RolloutResult
 from modeground.spec import TaskSpec
 
 
@@ -183,14 +184,24 @@ def _evaluate_policies(task: PolygonTask, model, spec: TaskSpec, demos: Trajecto
     block, runs = evaluate_policies(task, model, spec, demos.states, config.policy, config.seed, progress=progress)
     plots.plot_policy_success(block, out / "policies.png")
     for name, run in runs.items():
-        failed = [f for f in run.failures if f.episode < len(run.trajectories)]  # recorded ones
-        episode = failed[0].episode if failed else 0
-        states = run.trajectories[episode, : run.lengths[episode]]
-        step = failed[0].step if failed and not failed[0].timeout else None
-        title = failed[0].text([m.name for m in spec.modes], spec.feasibility_matrix()) if failed \
-            else f"{name}: episode 0 succeeded"
-        plots.plot_episode(task, states, model.predict(states), out / f"episode_{name}.png", title, step, predicted_map)
+        failed = [f.episode for f in run.failures if f.episode < len(run.trajectories)]  # recorded ones
+        plot_rollout_episode(task, model, spec, run, failed[0] if failed else 0, out / f"episode_{name}.png",
+                             predicted_map, name)
     return block
+
+
+def plot_rollout_episode(task: PolygonTask, model, spec: TaskSpec, run: RolloutResult, episode: int,
+                         path: str | Path, predicted_map: np.ndarray, policy: str) -> None:
+    """Recorded episode ``episode`` of ``run`` over the classifier's map, titled with its
+    failure's explanation (or its success)."""
+    from modeground import plots
+
+    failure = next((f for f in run.failures if f.episode == episode), None)
+    states = run.trajectories[episode, : run.lengths[episode]]
+    title = failure.text([m.name for m in spec.modes], spec.feasibility_matrix()) if failure \
+        else f"{policy}: episode {episode} reached the goal"
+    step = failure.step if failure and not failure.timeout else None
+    plots.plot_episode(task, states, model.predict(states), path, title, step, predicted_map)
 
 
 def _peak_memory_mb() -> float:
