@@ -4,6 +4,8 @@ import numpy as np
 import pytest
 
 from modeground.envs.polygon import PolygonTask
+from modeground.envs.polygon_demos import scripted_demos
+from modeground.perturb import augment
 
 REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "glide-official"
 
@@ -20,3 +22,13 @@ def reference_dir(name: str) -> Path:
     if not path.is_dir():
         pytest.skip(f"reference data not found at {path}")
     return path
+
+
+@pytest.fixture(scope="session")
+def small_problem():
+    """Two 4 x 4 squares side by side (3 modes), 4 demos, 150 + 150 labelled replays."""
+    polygons = [[[-1, -3], [3, -3], [3, 1], [-1, 1]], [[3, -3], [7, -3], [7, 1], [3, 1]]]
+    task = PolygonTask(np.array([[-8, 8], [-8, 8]]), [np.array(p, float) for p in polygons])
+    demos = scripted_demos(task, 4, seed=0)
+    data, _ = augment(demos, task.success, task.bounds, 150, 150, seed=0)
+    return task, demos, data

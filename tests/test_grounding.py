@@ -2,23 +2,10 @@ import numpy as np
 import pytest
 import torch
 
-from modeground.envs.polygon_demos import scripted_demos
 from modeground.evaluate import label_accuracy, mode_miou, mode_overlap, predicted_success, segment_boundaries
 from modeground.grounding.model import ClassifierConfig, ModeClassifier
 from modeground.grounding.losses import LossWeights, initial_mode_prior
 from modeground.grounding.train import TrainConfig, Trainer, learning_rate, loss_weights, train_classifier
-from modeground.perturb import augment
-
-
-@pytest.fixture(scope="module")
-def small_problem():
-    from modeground.envs.polygon import PolygonTask
-
-    polygons = [[[-1, -3], [3, -3], [3, 1], [-1, 1]], [[3, -3], [7, -3], [7, 1], [3, 1]]]
-    task = PolygonTask(np.array([[-8, 8], [-8, 8]]), [np.array(p, float) for p in polygons])
-    demos = scripted_demos(task, 4, seed=0)
-    data, _ = augment(demos, task.success, task.bounds, 150, 150, seed=0)
-    return task, demos, data
 
 
 def test_checkpoint_round_trip(tmp_path):

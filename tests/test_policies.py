@@ -6,11 +6,9 @@ import numpy as np
 import pytest
 
 from modeground.envs.polygon import PolygonTask
-from modeground.envs.polygon_demos import scripted_demos
 from modeground.envs.polygon_env import PolygonNavEnv
 from modeground.envs.polygon_rollout import EpisodeDraws, NavBatch, PerturbationConfig, clip_actions
 from modeground.grounding.train import TrainConfig, train_classifier
-from modeground.perturb import augment
 from modeground.policies.evaluate import METHODS, PolicyEvalConfig, make_policy, run_episodes
 from modeground.policies.mode_bc import pseudo_attractors
 from modeground.policies.monitor import track_modes
@@ -18,12 +16,9 @@ from modeground.policies.rollout import rollout
 
 
 @pytest.fixture(scope="module")
-def trained():
-    """Two 4 x 4 squares side by side (3 modes) and a classifier trained on them."""
-    polygons = [[[-1, -3], [3, -3], [3, 1], [-1, 1]], [[3, -3], [7, -3], [7, 1], [3, 1]]]
-    task = PolygonTask(np.array([[-8, 8], [-8, 8]]), [np.array(p, float) for p in polygons])
-    demos = scripted_demos(task, 4, seed=0)
-    data, _ = augment(demos, task.success, task.bounds, 150, 150, seed=0)
+def trained(small_problem):
+    """The two-squares task and a classifier trained on it."""
+    task, demos, data = small_problem
     config = replace(TrainConfig(), epochs=120, hypotheses=2, race_epochs=20, anneal_epochs=20)
     model, _ = train_classifier(data, task.spec().feasibility_matrix(), config)
     return task, demos.states, model
