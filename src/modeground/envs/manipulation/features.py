@@ -1,0 +1,65 @@
+"""Named features from raw poses, in one frame: the MuJoCo world frame.
+
+Quaternions are ``(x, y, z, w)`` as robosuite writes them, with the sign chosen so
+``w >= 0`` (q and -q are one rotation; a classifier should not see two).
+
+- ``<obj>_pos``, ``<obj>_quat``: the object's world pose.
+- ``<obj>_to_robot0_eef_pos``: object position minus end-effector position, world axes.
+  (robosuite's own ``*_to_robot0_eef_pos`` observations use the end-effector's rotating
+  frame instead; a world-frame offset keeps "holding it" a constant.)
+- ``<obj>_to_robot0_eef_quat``: the object's orientation relative to the end effector,
+  ``conj(q_eef) * q_obj``.
+- ``robot0_eef_pos``, ``robot0_eef_quat``: the pose of the end-effector *site* (the
+  frame the OSC controller moves; robosuite 1.5's ``robot0_eef_quat`` observation reads
+  the hand body instead, see robosuite issue 298).
+- ``gripper_state``: finger opening in metres (left minus right finger joint), ~0.08 open.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of ``(..., 4)`` xyzw quaternions."""
+    ax, ay, az, aw = np.moveaxis(a, -1, 0)
+    bx, by, bz, bw = np.moveaxis(b, -1, 0)
+    return np.stack([aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw,
+                     aw * bw - ax * bx - ay * by - az * bz], axis=-1)
+
+
+def quat_conjugate(q: np.ndarray) -> np.ndarray:
+    return q * np.array([-1.0, -1.0, -1.0, 1.0])
+
+
+def canonical_quat(q: np.ndarray) -> np.ndarray:
+    """``q`` with ``w >= 0``."""
+    return np.where(q[..., 3:4] < 0, -q, q)
+
+
+def pose_features(task, object_pos, object_quat, eef_pos, eef_quat, finger_qpos, target_pos=None) -> dict[str, np.ndarray]:
+    """Every feature of ``task`` from raw poses with a common leading shape ``(...)``:
+    ``object_pos (..., 3)``, ``object_quat (..., 4)``, ``eef_pos (..., 3)``, ``eef_quat (..., 4)``,
+    ``finger_qpos (..., 2)``, ``target_pos (..., 3)`` (Square's peg). Returns ``name -> (..., width)``."""
+    o = task.object
+    out = {
+        f"{o}_pos": object_pos,
+        f"{o}_quat": canonical_quat(object_quat),
+        f"{o}_to_robot0_eef_pos": object_pos - eef_pos,
+        f"{o}_to_robot0_eef_quat": canonical_quat(quat_multiply(quat_conjugate(eef_quat), object_quat)),
+    }
+    if task.target:
+        out[f"{task.target}_pos"] = target_pos
+        out[f"{task.target}_to_robot0_eef_pos"] = target_pos - eef_pos
+    out["robot0_eef_pos"] = eef_pos
+    out["robot0_eef_quat"] = canonical_quat(eef_quat)
+    out["gripper_state"] = (finger_qpos[..., 0] - finger_qpos[..., 1])[..., None]
+    return {k: np.asarray(v, dtype=np.float32) for k, v in out.items()}
+
+
+def feature_matrix(task, features: dict[str, np.ndarray]) -> np.ndarray:
+    """``(..., D) float32`` columns in ``task.feature_names`` order."""
+    return np.concatenate([np.asarray(features[name], dtype=np.float32).reshape(*features[name].shape[:-1], width)
+                           for name, width in task.features], axis=-1)

@@ -1,0 +1,47 @@
+"""Ground-truth modes from the paper's appendix rules; used only to evaluate.
+
+Each mode starts the first time its event happens after the previous mode began, so the
+labels of a demonstration run 0, 1, ..., K-1 in order:
+- Lift (3): reach until the gripper touches the cube; lift it off the table; above
+  ``LIFT_HEIGHT`` (the success height) over the table.
+- Can (3): reach until contact; carry to the bin; above the goal quadrant of bin 2.
+- Square (4): reach until contact; carry to the peg; aligned above the peg (xy within
+  ``ALIGN_RADIUS``, the success tolerance); lowered onto it (the nut below
+  ``PEG_TOP`` over the table while aligned).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+LIFT_HEIGHT = 0.04
+ALIGN_RADIUS = 0.03
+PEG_TOP = 0.10
+
+
+def _first(condition: np.ndarray, start: int) -> int:
+    """First index >= start where ``condition`` holds, else len(condition)."""
+    hits = np.flatnonzero(condition[start:])
+    return start + int(hits[0]) if len(hits) else len(condition)
+
+
+def event_conditions(task, scene, contact: np.ndarray, object_pos: np.ndarray) -> list[np.ndarray]:
+    """The K-1 events, each ``(T,) bool``, whose first occurrences start modes 1..K-1."""
+    height = object_pos[:, 2] - scene.table_z
+    if task.name == "lift":
+        return [contact, height > LIFT_HEIGHT]
+    if task.name == "can":
+        xy = object_pos[:, :2]
+        return [contact, ((xy > scene.goal_low) & (xy < scene.goal_high)).all(1)]
+    aligned = np.linalg.norm(object_pos[:, :2] - scene.target_pos[:2], axis=1) < ALIGN_RADIUS
+    return [contact, aligned, aligned & (height < PEG_TOP)]
+
+
+def ground_truth_modes(task, scene, contact: np.ndarray, object_pos: np.ndarray) -> np.ndarray:
+    """``contact: (T,) bool``, ``object_pos: (T, 3)`` -> ``(T,) int64`` modes."""
+    modes = np.zeros(len(contact), dtype=np.int64)
+    start = 0
+    for k, condition in enumerate(event_conditions(task, scene, np.asarray(contact), np.asarray(object_pos)), 1):
+        start = _first(condition, start)
+        modes[start:] = k
+    return modes

@@ -1,0 +1,56 @@
+"""The three manipulation tasks: what robosuite calls them and what the features call them."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from modeground.errors import InputError
+
+
+@dataclass(frozen=True)
+class ManipulationTask:
+    """``object`` and ``target`` are the names the features use (``cube_pos``, ``peg_pos``);
+    ``num_modes`` is the number of ground-truth modes of the paper's appendix."""
+
+    name: str
+    env_name: str
+    description: str
+    object: str
+    num_modes: int
+    target: str | None = None
+
+    @property
+    def features(self) -> tuple[tuple[str, int], ...]:
+        """``(name, width)`` of every feature, in column order."""
+        o = self.object
+        out = [(f"{o}_pos", 3), (f"{o}_quat", 4), (f"{o}_to_robot0_eef_pos", 3), (f"{o}_to_robot0_eef_quat", 4)]
+        if self.target:
+            out += [(f"{self.target}_pos", 3), (f"{self.target}_to_robot0_eef_pos", 3)]
+        return (*out, ("robot0_eef_pos", 3), ("robot0_eef_quat", 4), ("gripper_state", 1))
+
+    @property
+    def feature_names(self) -> tuple[str, ...]:
+        """One name per column: ``name`` for a scalar, ``name[i]`` for a vector's entries."""
+        return tuple(name if width == 1 else f"{name}[{i}]" for name, width in self.features for i in range(width))
+
+
+TASKS = {
+    "lift": ManipulationTask("lift", "Lift", "lift the cube from the table", "cube", 3),
+    "can": ManipulationTask("can", "PickPlaceCan", "move the can from tray 1 to tray 2", "can", 3),
+    "square": ManipulationTask("square", "NutAssemblySquare", "fit the square nut onto the square peg",
+                               "nut", 4, target="peg"),
+}
+
+
+def get_task(name: str) -> ManipulationTask:
+    if name not in TASKS:
+        raise InputError(f"unknown manipulation task {name!r}; expected one of {', '.join(TASKS)}")
+    return TASKS[name]
+
+
+def task_of_env(env_name: str) -> ManipulationTask:
+    """The task of a robosuite environment name, as robomimic files store it in ``env_args``."""
+    for task in TASKS.values():
+        if task.env_name == env_name:
+            return task
+    raise InputError(f"environment {env_name!r} is none of {', '.join(t.env_name for t in TASKS.values())}")
