@@ -56,9 +56,11 @@ class ManipulationSim:
     def __init__(self, task: ManipulationTask, horizon: int = 2000):
         suite = import_robosuite()
         self.task = task
+        # the env's generator also draws Lift's cube size when the model is built: a fixed
+        # seed gives every process (each replay worker) the same model
         self.env = suite.make(task.env_name, robots="Panda", has_renderer=False, has_offscreen_renderer=False,
                               use_camera_obs=False, use_object_obs=True, control_freq=CONTROL_FREQ, horizon=horizon,
-                              ignore_done=True, hard_reset=False, reward_shaping=False)
+                              ignore_done=True, hard_reset=False, reward_shaping=False, seed=0)
         self.env.reset()
         self._bind()
 
@@ -126,10 +128,14 @@ class ManipulationSim:
         return self.state()
 
     def reset_to(self, state: np.ndarray) -> None:
-        """Restores a flattened MuJoCo state (robomimic's ``states`` row)."""
+        """Restores a flattened MuJoCo state (robomimic's ``states`` row), controller included:
+        the OSC's nullspace target is otherwise the noisy joint configuration env.reset drew,
+        and the replay would depend on the generator's history."""
         self.env.reset()
         self.env.sim.set_state_from_flattened(np.asarray(state, dtype=np.float64))
         self.env.sim.forward()
+        robot = self.env.robots[0]
+        robot.part_controllers["right"].update_initial_joints(self.env.sim.data.qpos[robot._ref_joint_pos_indexes])
         self._bind()
 
     def state(self) -> np.ndarray:

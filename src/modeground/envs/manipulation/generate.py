@@ -1,0 +1,102 @@
+"""Many replays in a pool of simulator processes, streamed to disk and resumable.
+
+Replays run one per job in ``workers`` processes (each holds one simulator). Results come
+back in plan order and are written in parts of ``chunk`` replays, each part atomically,
+under ``<out>.parts/``; a rerun skips the parts already there. When all are done, they are
+merged into ``out`` and the parts removed, so an interrupted and an uninterrupted
+generation with the same seed give the same file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing
+import shutil
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict
+from pathlib import Path
+from typing import Callable, Iterator
+
+import numpy as np
+
+from modeground.envs.manipulation.dataset import episode_to_trajectory, trajectory_to_episode
+from modeground.envs.manipulation.episode import Episode
+from modeground.envs.manipulation.replay import Path as ReplayPath
+from modeground.envs.manipulation.replay import Perturbation, ReplayConfig, plan_replays, replay
+from modeground.envs.manipulation.sim import ManipulationSim
+from modeground.envs.manipulation.tasks import ManipulationTask, get_task
+from modeground.errors import InputError
+from modeground.io import read_json, write_json_atomic
+from modeground.robomimic import read_trajectories, write_trajectories
+
+_worker_sim: ManipulationSim | None = None
+
+
+def _init_worker(task_name: str) -> None:
+    global _worker_sim
+    _worker_sim = ManipulationSim(get_task(task_name))
+
+
+def _run_one(job: tuple[ReplayPath, Perturbation, ReplayConfig]) -> Episode:
+    return replay(_worker_sim, *job)
+
+
+def _results(task: ManipulationTask, jobs: list, workers: int) -> Iterator[Episode]:
+    if workers <= 1:
+        _init_worker(task.name)
+        yield from map(_run_one, jobs)
+        return
+    context = multiprocessing.get_context("spawn")  # a fresh interpreter: no torch or MuJoCo state forked
+    with ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker, initargs=(task.name,)) as pool:
+        yield from pool.map(_run_one, jobs)
+
+
+def _fingerprint(task: ManipulationTask, paths: list[ReplayPath], count: int, config: ReplayConfig, chunk: int) -> dict:
+    digest = hashlib.sha256()
+    for path in paths:
+        digest.update(np.ascontiguousarray(path.pos).tobytes())
+        digest.update(np.ascontiguousarray(path.start_state).tobytes())
+    return {"task": task.name, "count": count, "chunk": chunk, "config": json.loads(json.dumps(asdict(config))),
+            "demos_sha256": digest.hexdigest()}
+
+
+def generate_replays(sim: ManipulationSim, demos: list[Episode], out: str | Path, count: int,
+                     config: ReplayConfig, workers: int = 2, chunk: int = 16,
+                     progress: Callable[[Episode], None] | None = None) -> list[Episode]:
+    """Writes ``count`` labelled replays of ``demos`` to ``out`` (robomimic layout) and
+    returns them. ``sim`` (this process's simulator of the task) gives the scene and the
+    model file; ``progress`` is called once per finished replay, resumed ones included."""
+    task, out = sim.task, Path(out)
+    paths = [ReplayPath.of(task, d) for d in demos]
+    plan = plan_replays(paths, count, sim.scene.table_z, config)
+    parts = out.with_name(out.name + ".parts")
+    parts.mkdir(parents=True, exist_ok=True)
+    fingerprint = _fingerprint(task, paths, count, config, chunk)
+    manifest = parts / "manifest.json"
+    if manifest.is_file() and read_json(manifest) != fingerprint:
+        raise InputError("unfinished replays made with other settings are here; remove the folder or rerun "
+                         "with the same settings", str(parts))
+    write_json_atomic(manifest, fingerprint)
+    part_of = lambda start: parts / f"part_{start // chunk:05d}.hdf5"
+    done: dict[int, list[Episode]] = {}
+    for start in range(0, count, chunk):
+        if part_of(start).is_file():
+            done[start] = [trajectory_to_episode(task, t) for t in read_trajectories(part_of(start))[0]]
+            for episode in done[start]:
+                progress and progress(episode)
+    missing = [s for s in range(0, count, chunk) if s not in done]
+    model_file = sim.model_xml()
+    results = _results(task, [(paths[d], p, config) for s in missing for d, p in plan[s:s + chunk]], workers)
+    for start in missing:
+        batch = []
+        for _ in range(min(chunk, count - start)):
+            batch.append(next(results))
+            progress and progress(batch[-1])
+        write_trajectories(part_of(start), [episode_to_trajectory(task, e, model_file) for e in batch],
+                           sim.env_args())
+        done[start] = batch
+    episodes = [e for start in sorted(done) for e in done[start]]
+    write_trajectories(out, [episode_to_trajectory(task, e, model_file) for e in episodes], sim.env_args())
+    shutil.rmtree(parts)
+    return episodes

@@ -1,0 +1,175 @@
+"""Counterfactual replays of demonstrations in MuJoCo, labelled by the simulator.
+
+A replay restores a demonstration's first state and follows its end-effector path with a
+tracker that advances along the path by progress, one recorded step at most per control
+step (so pauses, like a closing gripper, keep their length), while one perturbation acts:
+
+- ``detour``: the paper's X-Z-Y detour in end-effector space: at path point X the hand
+  leaves for a random point Z, then rejoins the path at a later point Y, skipping X..Y;
+- ``impulse``: the authors' Gaussian impulse: the target is pulled toward Z with a
+  Gaussian profile in time, then the replay goes on from where it was;
+- ``gripper``: the gripper command is inverted (open <-> close) for some steps;
+- ``detour+gripper``: a detour and an independent gripper toggle; ``none``: a plain replay.
+
+Every random choice is drawn up front from the seed (:func:`plan_replays`), so a replay
+does not depend on which worker runs it or on what ran before.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from modeground.envs.manipulation.control import pose_action, quat_to_matrix
+from modeground.envs.manipulation.episode import Episode, EpisodeRecorder
+from modeground.envs.manipulation.sim import ManipulationSim
+
+KINDS = ("none", "detour", "impulse", "gripper", "detour+gripper")
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    """``kinds``: the mixture replays are drawn from, uniformly. Distances in metres."""
+
+    kinds: tuple[str, ...] = ("detour", "impulse", "gripper", "detour+gripper")
+    detour_range: float = 0.2       # Z uniform in a box of this half-width around X (z above the table)
+    detour_skip: tuple[int, int] = (5, 40)       # path steps from X to Y
+    impulse_steps: tuple[int, int] = (10, 30)
+    gripper_steps: tuple[int, int] = (5, 30)
+    tolerance: float = 0.015        # how close counts as "at" a path point
+    lookahead: int = 3
+    settle_steps: int = 15          # held at the path's end before the success check
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    """``start``: path index X (detour, impulse) or control step (gripper toggle's
+    ``toggle_start``); ``end``: path index Y; ``point``: Z."""
+
+    kind: str = "none"
+    start: int = 0
+    end: int = 0
+    point: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    steps: int = 0
+    toggle_start: int = -1
+    toggle_steps: int = 0
+
+    def to_dict(self) -> dict:
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items()}
+
+
+@dataclass
+class Path:
+    """A demonstration's end-effector path: ``pos (T, 3)``, ``rot (T, 3, 3)``, ``gripper (T,)``
+    commands, and ``start_state (S,)`` to restore before replaying."""
+
+    pos: np.ndarray
+    rot: np.ndarray
+    gripper: np.ndarray
+    start_state: np.ndarray
+
+    @classmethod
+    def of(cls, task, episode: Episode) -> Path:
+        names = task.feature_names
+        pos = episode.features[:, [names.index(f"robot0_eef_pos[{i}]") for i in range(3)]]
+        quat = episode.features[:, [names.index(f"robot0_eef_quat[{i}]") for i in range(4)]]
+        return cls(pos.astype(np.float64), np.array([quat_to_matrix(q) for q in quat]),
+                   episode.actions[:, 6].astype(np.float64), episode.states[0])
+
+    def __len__(self) -> int:
+        return len(self.pos)
+
+
+def draw_perturbation(kind: str, path: Path, table_z: float, config: ReplayConfig, rng: np.random.Generator) -> Perturbation:
+    n = len(path)
+    fields: dict = {"kind": kind}
+    if kind in ("detour", "impulse", "detour+gripper"):
+        start = int(rng.integers(1, n - 2))
+        point = path.pos[start] + rng.uniform(-config.detour_range, config.detour_range, 3)
+        point[2] = max(point[2], table_z + 0.02)
+        fields.update(start=start, point=tuple(float(x) for x in point))
+        if kind == "impulse":
+            fields["steps"] = int(rng.integers(*config.impulse_steps))
+        else:
+            fields["end"] = int(min(n - 1, start + rng.integers(*config.detour_skip)))
+    if kind in ("gripper", "detour+gripper"):
+        fields.update(toggle_start=int(rng.integers(0, n)), toggle_steps=int(rng.integers(*config.gripper_steps)))
+    return Perturbation(**fields)
+
+
+def plan_replays(paths: list[Path], count: int, table_z: float, config: ReplayConfig) -> list[tuple[int, Perturbation]]:
+    """``count`` (demo index, perturbation) pairs, demos taken in turn, kinds drawn uniformly."""
+    rng = np.random.default_rng(config.seed)
+    plan = []
+    for i in range(count):
+        demo = i % len(paths)
+        kind = config.kinds[int(rng.integers(len(config.kinds)))]
+        plan.append((demo, draw_perturbation(kind, paths[demo], table_z, config, rng)))
+    return plan
+
+
+class PathTracker:
+    """Chooses the pose target and gripper command for each control step."""
+
+    def __init__(self, path: Path, perturbation: Perturbation, config: ReplayConfig):
+        self.path, self.p, self.config = path, perturbation, config
+        self.index = 0        # progress along the path
+        self.step_count = 0
+        self.leg = "path"     # detour legs: "to_z", "to_y"; impulse: "impulse"
+        self.leg_steps = 0
+
+    @property
+    def done(self) -> bool:
+        return self.index >= len(self.path) - 1 and self.leg == "path"
+
+    def command(self, eef_pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        path, p, cfg = self.path, self.p, self.config
+        if self.leg == "path" and self.index == p.start and p.kind in ("detour", "detour+gripper", "impulse") \
+                and self.leg_steps == 0:
+            self.leg = "impulse" if p.kind == "impulse" else "to_z"
+        here = min(self.index, len(path) - 1)
+        if self.leg == "to_z":
+            target, rot = np.array(p.point), path.rot[here]
+            self.leg_steps += 1
+            if np.linalg.norm(eef_pos - target) < cfg.tolerance or self.leg_steps > 60:
+                self.leg = "to_y"
+        elif self.leg == "to_y":
+            target, rot = path.pos[p.end], path.rot[p.end]
+            self.leg_steps += 1
+            if np.linalg.norm(eef_pos - target) < cfg.tolerance or self.leg_steps > 120:
+                self.leg, self.index = "path", p.end
+        elif self.leg == "impulse":
+            t = self.leg_steps / max(1, p.steps)
+            pull = np.exp(-0.5 * ((t - 0.5) / 0.2) ** 2)
+            target, rot = path.pos[here] + pull * (np.array(p.point) - path.pos[here]), path.rot[here]
+            self.leg_steps += 1
+            if self.leg_steps >= p.steps:
+                self.leg = "path"
+        else:
+            ahead = min(self.index + cfg.lookahead, len(path) - 1)
+            target, rot = path.pos[ahead], path.rot[ahead]
+            if self.index < len(path) - 1 and np.linalg.norm(eef_pos - path.pos[self.index + 1]) < cfg.tolerance + \
+                    np.linalg.norm(path.pos[self.index + 1] - path.pos[self.index]):
+                self.index += 1
+        gripper = path.gripper[min(self.index, len(path) - 1)]
+        if p.toggle_start <= self.step_count < p.toggle_start + p.toggle_steps:
+            gripper = -gripper
+        self.step_count += 1
+        return target, rot, float(gripper)
+
+
+def replay(sim: ManipulationSim, path: Path, perturbation: Perturbation, config: ReplayConfig) -> Episode:
+    """One replay from the path's first state; ``success`` is the simulator's check at the end."""
+    sim.reset_to(path.start_state)
+    tracker = PathTracker(path, perturbation, config)
+    recorder = EpisodeRecorder(sim)
+    max_steps = 3 * len(path) + 200
+    settle = 0
+    while settle < config.settle_steps and len(recorder.rows["actions"]) < max_steps:
+        poses = sim.raw_poses()
+        target, rot, gripper = tracker.command(poses["eef_pos"])
+        recorder.step(pose_action(poses["eef_pos"], quat_to_matrix(poses["eef_quat"]), target, rot, gripper))
+        settle += tracker.done
+    return recorder.finish(perturbation=perturbation.to_dict())
