@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from modeground.grounding.losses import (LossWeights, failure_loss, init_final_loss, success_loss, total_loss,
+from modeground.grounding.losses import (LossWeights, dynamics_loss, failure_loss, init_final_loss, success_loss, total_loss,
                                          transition_scores)
 from modeground.spec import TaskSpec
 
@@ -54,3 +54,18 @@ def test_total_loss_weights_and_per_hypothesis_shape():
     assert terms["total"].shape == (4,)
     expected = 2 * terms["succ"] + 3 * terms["fail"] + 5 * terms["init_final"]
     assert torch.allclose(terms["total"], expected)
+
+
+def test_dynamics_loss_prefers_the_mode_whose_model_fits():
+    # one trajectory, D = 1: the state moves +1 per step; mode 0's model predicts "keep
+    # moving", mode 1's predicts "stand still"
+    deltas = torch.ones(1, 4, 1)
+    predicted = torch.stack([deltas[:, :-1], torch.zeros_like(deltas[:, :-1])], dim=-2)[None]  # (1, 1, 3, 2, 1)
+    mask = torch.ones(1, 5, dtype=torch.bool)
+    in_mode = lambda k: torch.nn.functional.one_hot(torch.full((1, 1, 5), k), 2).float()
+    assert dynamics_loss(in_mode(0), deltas, predicted, mask).item() == pytest.approx(0.0)
+    assert dynamics_loss(in_mode(1), deltas, predicted, mask).item() == pytest.approx(1.0)
+    # steps whose next step is padding do not count
+    short = torch.tensor([[True, True, True, False, False]])
+    half = torch.cat([in_mode(1)[:, :, :2], in_mode(0)[:, :, 2:]], dim=2)
+    assert dynamics_loss(half, deltas, predicted, short).item() == pytest.approx(1.0)

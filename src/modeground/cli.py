@@ -36,14 +36,15 @@ def _user_errors():
 
 @contextmanager
 def _progress(description: str, total: int):
-    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+               TextColumn("{task.fields[note]}"))
     with Progress(*columns, console=console, transient=False, disable=not console.is_terminal) as bar:
         tasks: dict[str, int] = {}
 
-        def update(name: str, done: int, total_: int = total) -> None:
+        def update(name: str, done: int, total_: int = total, note: str = "") -> None:
             if name not in tasks:
-                tasks[name] = bar.add_task(f"{description} {name}", total=total_)
-            bar.update(tasks[name], completed=done)
+                tasks[name] = bar.add_task(f"{description} {name}".strip(), total=total_, note="")
+            bar.update(tasks[name], completed=done, note=note)
 
         yield update
 
@@ -253,6 +254,39 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
     summary.update({f"{k}_overlap": v["mode_overlap"] for k, v in results.get("ablations", {}).items()})
     for name, block in results.get("policies", {}).items():
         summary.update({f"{name}_success": block["success"], f"{name}_success_perturbed": block["success_perturbed"]})
+    print(json.dumps({k: round(v, 4) for k, v in summary.items()} | {"out": str(out)}))
+
+
+@run_app.command("robosuite")
+def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), seed: int = typer.Option(0),
+                  demos: int = typer.Option(10, help="scripted demonstrations"),
+                  replays: int = typer.Option(200, help="perturbed replays, labelled by the simulator"),
+                  workers: int = typer.Option(2, help="simulator processes for the replays"),
+                  epochs: Optional[int] = typer.Option(None), hypotheses: Optional[int] = typer.Option(None),
+                  backend: str = typer.Option("recorded", help="who writes the plan: " + _BACKEND_HELP),
+                  model: Optional[str] = typer.Option(None, help=_MODEL_HELP),
+                  base_url: Optional[str] = typer.Option(None, help=_BASE_URL_HELP),
+                  out: Path = typer.Option(..., help="run directory (a rerun continues what is there)")) -> None:
+    """Manipulation grounding (Table 2): demos, replays in MuJoCo, training with the dynamics loss,
+    ablations, mode accuracy against the appendix rules, plots. Needs the [robosuite] extra."""
+    from dataclasses import replace
+
+    from modeground.llm.planner import LLMConfig
+    from modeground.pipeline_manipulation import ManipulationRunConfig, manipulation_train_config, run_manipulation
+
+    with _user_errors():
+        if demos < 1 or replays < 1 or workers < 1:
+            raise InputError("options '--demos', '--replays' and '--workers' must be at least 1")
+        train = manipulation_train_config()
+        train = replace(train, seed=seed, **{k: v for k, v in (("epochs", epochs), ("hypotheses", hypotheses))
+                                             if v is not None})
+        config = ManipulationRunConfig(task=task, seed=seed, demos=demos, replays=replays, workers=workers,
+                                       train=train, llm=LLMConfig(backend=backend, model=model, base_url=base_url))
+        with _progress("", train.epochs) as update:
+            results = run_manipulation(config, out, progress=update)
+    summary = {"mode_accuracy": results["mode_accuracy"],
+               **{f"{k}_accuracy": v["mode_accuracy"] for k, v in results["ablations"].items()},
+               "replay_success_fraction": results["replay_success_fraction"]}
     print(json.dumps({k: round(v, 4) for k, v in summary.items()} | {"out": str(out)}))
 
 

@@ -41,3 +41,9 @@ def segment_boundaries(modes: np.ndarray) -> list[tuple[int, int, int]]:
     starts = np.concatenate([[0], change])
     stops = np.concatenate([change, [len(modes)]])
     return [(int(modes[a]), int(a), int(b)) for a, b in zip(starts, stops)]
+
+
+def mode_accuracy(predicted: np.ndarray, true: np.ndarray, lengths: np.ndarray) -> float:
+    """Per-sample accuracy over the valid steps: ``predicted, true: (N, T) int``, ``lengths: (N,)``."""
+    mask = np.arange(predicted.shape[1])[None, :] < np.asarray(lengths)[:, None]
+    return float((predicted == true)[mask].mean())

@@ -43,6 +43,7 @@ def fit_grounding(spec: TaskSpec, data: TrajectorySet, config: TrainConfig, out:
                   progress: Callable[[int, dict], None] | None = None) -> tuple[Segmenter, dict]:
     """Trains the classifier (or the k-means baseline) and saves it in ``out``."""
     out = Path(out)
+    spec, data, config = ablate(ablation, spec, data, config)
     data = data.select_features(spec.features)
     if ablation == "kmeans":
         started = time.perf_counter()
@@ -50,7 +51,6 @@ def fit_grounding(spec: TaskSpec, data: TrajectorySet, config: TrainConfig, out:
         out.mkdir(parents=True, exist_ok=True)
         model.save(out)
         return model, {"train_seconds": time.perf_counter() - started, "num_modes": spec.num_modes}
-    spec, data, config = ablate(ablation, spec, data, config)
     model, summary = train_classifier(data, spec.feasibility_matrix(), config, workdir=out, resume=resume,
                                       progress=progress)
     model.save(out)

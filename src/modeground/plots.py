@@ -171,3 +171,28 @@ def plot_policy_success(block: dict, path: str | Path) -> None:
     ax.set_ylabel("success rate")
     ax.legend(loc="lower right", fontsize=8)
     _save(fig, path)
+
+
+def plot_method_segmentations(true: np.ndarray, predictions: dict[str, np.ndarray], lengths: np.ndarray,
+                              num_modes: int, path: str | Path, mode_names: list[str] | None = None,
+                              demos: int = 4) -> None:
+    """For each of the first ``demos`` demonstrations, the true modes and each method's
+    prediction as colour bars (the paper's appendix figure). ``true`` and every
+    prediction are ``(N, T) int``; steps past ``lengths`` are left blank."""
+    rows = ["ground truth", *predictions]
+    shown = min(demos, len(true))
+    fig, axes = plt.subplots(shown, 1, figsize=(9, (0.28 * len(rows) + 0.35) * shown + 0.6), squeeze=False)
+    cmap = mode_colors(num_modes)
+    for i, ax in enumerate(axes[:, 0]):
+        n = int(lengths[i])
+        bars = np.stack([true[i, :n]] + [predictions[name][i, :n] for name in predictions]).astype(float)
+        ax.imshow(bars, aspect="auto", cmap=cmap, vmin=0, vmax=num_modes - 1, interpolation="nearest")
+        ax.set_yticks(range(len(rows)), rows, fontsize=7)
+        ax.set_title(f"demonstration {i} ({n} steps)", fontsize=8, loc="left")
+        ax.tick_params(axis="x", labelsize=7)
+    axes[-1, 0].set_xlabel("time step")
+    names = mode_names or [f"mode {k}" for k in range(num_modes)]
+    handles = [plt.Rectangle((0, 0), 1, 1, color=cmap(k)) for k in range(num_modes)]
+    fig.legend(handles, names, loc="upper center", ncol=num_modes, fontsize=7, bbox_to_anchor=(0.5, 1.0 + 0.02))
+    fig.tight_layout()
+    _save(fig, path)

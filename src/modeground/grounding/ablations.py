@@ -1,4 +1,5 @@
-"""The paper's ablations (Fig. 4 c-e) as changes to the data, the spec or the loss weights."""
+"""The paper's ablations as changes to the data, the spec or the loss weights: Fig. 4 c-e
+for 2D navigation (``ABLATIONS``), Table 2 for manipulation (``MANIPULATION_ABLATIONS``)."""
 
 from __future__ import annotations
 
@@ -10,11 +11,13 @@ from modeground.grounding.train import TrainConfig
 from modeground.spec import TaskSpec
 
 ABLATIONS = ("no_counterfactual", "wrong_feasibility", "no_prediction_losses", "kmeans")
+MANIPULATION_ABLATIONS = ("no_dynamics", "no_prediction_losses", "no_feature_selection", "kmeans")
+ALL_ABLATIONS = tuple(dict.fromkeys(ABLATIONS + MANIPULATION_ABLATIONS))
 
 
 def check_ablation(name: str | None) -> None:
-    if name is not None and name not in ABLATIONS:
-        raise InputError(f"option '--ablation' is {name!r}; expected one of {', '.join(ABLATIONS)}")
+    if name is not None and name not in ALL_ABLATIONS:
+        raise InputError(f"option '--ablation' is {name!r}; expected one of {', '.join(ALL_ABLATIONS)}")
 
 
 def ablate(name: str | None, spec: TaskSpec, data: TrajectorySet,
@@ -25,7 +28,11 @@ def ablate(name: str | None, spec: TaskSpec, data: TrajectorySet,
         return spec, data.subset(data.success), config
     if name == "wrong_feasibility":  # the plan misses one mode
         return spec.with_modes_dropped(1), data, config
-    if name == "no_prediction_losses":  # init/final cross-entropy only
+    if name == "no_prediction_losses":  # init/final cross-entropy (and dynamics, where used) only
         weights = replace(config.weights, success=0.0, failure=0.0)
         return spec, data, replace(config, weights=weights, success_weight_start=None)
+    if name == "no_dynamics":
+        return spec, data, replace(config, weights=replace(config.weights, dynamics=0.0))
+    if name == "no_feature_selection":  # every available feature
+        return replace(spec, features=(), goals=()), data, config
     return spec, data, config

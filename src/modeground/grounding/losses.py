@@ -14,12 +14,14 @@ import torch
 
 @dataclass(frozen=True)
 class LossWeights:
-    """lambda_s, lambda_f, lambda_i of Eq. 2 (the authors' code: 1000 / 1 / 10), and the
-    weight of the initial-mode prior."""
+    """lambda_s, lambda_f, lambda_i of Eq. 2 (the authors' code: 1000 / 1 / 10), lambda_d of
+    Eq. 3 (the dynamics loss, for underactuated systems) and the weight of the
+    initial-mode prior."""
 
     success: float = 1000.0
     failure: float = 1.0
     init_final: float = 10.0
+    dynamics: float = 0.0
     initial_mode_prior: float = 0.0  # not in the paper: see initial_mode_prior()
 
 
@@ -37,20 +39,41 @@ def success_loss(scores: torch.Tensor, mask: torch.Tensor, success: torch.Tensor
     return -(per_traj * weight).sum(-1) / weight.sum().clamp_min(1)
 
 
-def failure_loss(scores: torch.Tensor, success: torch.Tensor) -> torch.Tensor:
-    """``L_fail = 1/N sum_{tau-} max(-1, sum_t f_t)``."""
-    per_traj = scores.sum(-1).clamp_min(-1.0)
+def failure_loss(scores: torch.Tensor, success: torch.Tensor, end_miss: torch.Tensor | None = None) -> torch.Tensor:
+    """``L_fail = 1/N sum_{tau-} max(-1, sum_t f_t)``; with ``end_miss: (H, N)``, the belief
+    that the last state is *not* in the final mode counts as a further (negated) score:
+    a failure may also be one that never reaches the final mode."""
+    per_traj = scores.sum(-1)
+    if end_miss is not None:
+        per_traj = per_traj - end_miss
+    per_traj = per_traj.clamp_min(-1.0)
     weight = (~success).to(scores.dtype)
     return (per_traj * weight).sum(-1) / weight.sum().clamp_min(1)
 
 
-def init_final_loss(log_beliefs: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
+def init_final_loss(log_beliefs: torch.Tensor, lengths: torch.Tensor, final: torch.Tensor | None = None) -> torch.Tensor:
     """``L_init + L_final``: cross-entropy of the first state against mode 0 and of the
-    last valid state against mode K-1.  ``log_beliefs: (H, N, T, K)``, ``lengths: (N,)``."""
+    last valid state against mode K-1.  ``log_beliefs: (H, N, T, K)``, ``lengths: (N,)``;
+    ``final: (N,) bool`` limits L_final to those trajectories (default: all)."""
     n = log_beliefs.shape[1]
     first = log_beliefs[:, :, 0, 0]
     last = log_beliefs[:, torch.arange(n), lengths - 1, -1]
-    return -(first.mean(-1) + last.mean(-1))
+    if final is None:
+        return -(first.mean(-1) + last.mean(-1))
+    weight = final.to(last.dtype)
+    return -(first.mean(-1) + (last * weight).sum(-1) / weight.sum().clamp_min(1))
+
+
+def dynamics_loss(beliefs: torch.Tensor, deltas: torch.Tensor, predicted: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """``L_dyn`` (Eq. 3): squared error of ``phi(s_t)^T psi(s_t - s_{t-1})`` against
+    ``s_{t+1} - s_t``, averaged over the steps 1..T-2 whose next step is valid.
+
+    ``beliefs: (H, N, T, K)``; ``deltas: (N, T-1, D)`` normalised ``s_{t+1} - s_t``;
+    ``predicted: (H, N, T-2, K, D)``, each mode's prediction from ``deltas[:, :-1]``."""
+    mixed = (beliefs[:, :, 1:-1, :, None] * predicted).sum(-2)
+    error = ((mixed - deltas[None, :, 1:]) ** 2).mean(-1)
+    valid = mask[:, 2:].to(error.dtype)
+    return (error * valid).sum((1, 2)) / valid.sum().clamp_min(1)
 
 
 def initial_mode_prior(logits: torch.Tensor) -> torch.Tensor:
@@ -63,15 +86,28 @@ def initial_mode_prior(logits: torch.Tensor) -> torch.Tensor:
 
 
 def total_loss(logits: torch.Tensor, feasibility: torch.Tensor, mask: torch.Tensor, success: torch.Tensor,
-               lengths: torch.Tensor, weights: LossWeights) -> dict[str, torch.Tensor]:
-    """All terms and their weighted sum, each ``(H,)``.  ``logits: (H, N, T, K)``."""
+               lengths: torch.Tensor, weights: LossWeights, dynamics: tuple | None = None,
+               failures_keep_final: bool = True) -> dict[str, torch.Tensor]:
+    """All terms and their weighted sum, each ``(H,)``.  ``logits: (H, N, T, K)``;
+    ``dynamics``: ``(deltas, predicted)`` of :func:`dynamics_loss`, when lambda_d is used.
+
+    ``failures_keep_final``: the paper's assumption that perturbations leave the final
+    state in the final mode, so L_final covers every trajectory (true of 2D navigation).
+    False where a failure can end elsewhere (a dropped cube): L_final then covers the
+    successes only, and a failure may be explained by never reaching the final mode."""
     log_beliefs = torch.log_softmax(logits, dim=-1)
     scores = transition_scores(log_beliefs.exp(), feasibility, mask)
+    end_miss = None
+    if not failures_keep_final:
+        end_miss = 1.0 - log_beliefs[:, torch.arange(len(lengths)), lengths - 1, -1].exp()
     terms = {
         "succ": success_loss(scores, mask, success),
-        "fail": failure_loss(scores, success),
-        "init_final": init_final_loss(log_beliefs, lengths),
+        "fail": failure_loss(scores, success, end_miss),
+        "init_final": init_final_loss(log_beliefs, lengths, None if failures_keep_final else success),
     }
     terms["total"] = (weights.success * terms["succ"] + weights.failure * terms["fail"]
                       + weights.init_final * terms["init_final"])
+    if dynamics is not None:
+        terms["dyn"] = dynamics_loss(log_beliefs.exp(), *dynamics, mask)
+        terms["total"] = terms["total"] + weights.dynamics * terms["dyn"]
     return terms

@@ -102,3 +102,28 @@ class ModeClassifier(nn.Module):
         model = cls(config)
         model.load_state_dict(load_file(str(directory / "model.safetensors")))
         return model
+
+
+class DynamicsModel(nn.Module):
+    """psi of Eq. 3: per hypothesis and mode, an affine map from the state change
+    ``s_t - s_{t-1}`` to the next one, ``s_{t+1} - s_t`` (both normalised). Starts as the
+    identity (keep moving as before), so modes differ where motion changes: an object
+    that starts moving with the hand, a gripper that stops closing on it.
+
+    ``weight: (H, K, D, D)``, ``bias: (H, K, D)``; used in training only."""
+
+    def __init__(self, heads: int, num_modes: int, dim: int):
+        super().__init__()
+        self.weight = nn.Parameter(torch.eye(dim).expand(heads, num_modes, dim, dim).clone())
+        self.bias = nn.Parameter(torch.zeros(heads, num_modes, dim))
+
+    def forward(self, deltas: torch.Tensor) -> torch.Tensor:
+        """``deltas: (N, T, D)`` -> ``(H, N, T, K, D)``."""
+        return torch.einsum("hkde,nte->hntkd", self.weight, deltas) + self.bias[:, None, None]
+
+    def keep_head(self, head: int) -> DynamicsModel:
+        single = DynamicsModel(1, self.weight.shape[1], self.weight.shape[2])
+        with torch.no_grad():
+            single.weight.copy_(self.weight[head : head + 1])
+            single.bias.copy_(self.bias[head : head + 1])
+        return single

@@ -37,7 +37,7 @@ from modeground.data import TrajectorySet
 from modeground.errors import InputError
 from modeground.evaluate import predicted_success
 from modeground.grounding.losses import LossWeights, initial_mode_prior, total_loss
-from modeground.grounding.model import ClassifierConfig, ModeClassifier
+from modeground.grounding.model import ClassifierConfig, DynamicsModel, ModeClassifier
 from modeground.io import atomic_path, write_json_atomic
 
 
@@ -56,6 +56,8 @@ class TrainConfig:
     success_weight_start: float | None = 10.0
     anneal_epochs: int = 40
     prior_points: int = 1000
+    prior_on_states: bool = False  # the prior's points: training states instead of the box they span
+    failures_keep_final: bool = True  # see losses.total_loss
     checkpoint_every: int = 25
     seed: int = 0
 
@@ -72,15 +74,26 @@ class _Batchable:
     mask: torch.Tensor     # (N, T) bool
     success: torch.Tensor  # (N,) bool
     lengths: torch.Tensor  # (N,) int64
+    deltas: torch.Tensor | None = None  # (N, T-1, D) s_{t+1} - s_t over its spread, for L_dyn
 
     @classmethod
-    def of(cls, data: TrajectorySet, device: torch.device) -> _Batchable:
+    def of(cls, data: TrajectorySet, device: torch.device, with_deltas: bool = False) -> _Batchable:
+        deltas = None
+        if with_deltas:
+            raw = data.states[:, 1:] - data.states[:, :-1]
+            scale = raw[data.mask[:, 1:]].std(0).clip(1e-6)
+            deltas = torch.from_numpy((raw / scale).astype(np.float32)).to(device)
         return cls(torch.from_numpy(data.states).to(device), torch.from_numpy(data.mask).to(device),
-                   torch.from_numpy(data.success).to(device), torch.from_numpy(data.lengths).to(device))
+                   torch.from_numpy(data.success).to(device), torch.from_numpy(data.lengths).to(device), deltas)
 
-    def losses(self, model: ModeClassifier, feasibility, weights, index=slice(None)) -> dict[str, torch.Tensor]:
+    def losses(self, model: ModeClassifier, feasibility, weights, index=slice(None),
+               dynamics: DynamicsModel | None = None, failures_keep_final: bool = True) -> dict[str, torch.Tensor]:
+        pair = None
+        if dynamics is not None:
+            deltas = self.deltas[index]
+            pair = (deltas, dynamics(deltas[:, :-1]))
         return total_loss(model(self.states[index]), feasibility, self.mask[index], self.success[index],
-                          self.lengths[index], weights)
+                          self.lengths[index], weights, pair, failures_keep_final)
 
 
 def loss_weights(config: TrainConfig, epoch: float) -> LossWeights:
@@ -111,21 +124,27 @@ class Trainer:
                  workdir: str | Path | None = None, device: torch.device | None = None):
         self.config = config
         self.device = device or pick_device()
-        self.data = _Batchable.of(data, self.device)
+        self.data = _Batchable.of(data, self.device, with_deltas=config.weights.dynamics > 0)
         self.feasibility = torch.as_tensor(feasibility, dtype=torch.float32, device=self.device)
         self.workdir = Path(workdir) if workdir else None
         model_config = ClassifierConfig(input_dim=data.states.shape[2], num_modes=feasibility.shape[0],
                                         hidden=config.hidden, heads=config.hypotheses,
                                         feature_names=tuple(data.feature_names))
         self.model = ModeClassifier(model_config, seed=config.seed).to(self.device)
+        self.dynamics = (DynamicsModel(config.hypotheses, feasibility.shape[0], data.states.shape[2]).to(self.device)
+                         if config.weights.dynamics > 0 else None)
         valid = data.states[data.mask]
         self.model.set_normalization(valid)
         self.low, self.high = torch.from_numpy(valid.min(0)), torch.from_numpy(valid.max(0))  # the prior's box
-        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.lr)
+        self.valid_states = torch.from_numpy(valid).to(self.device)
+        self.optimizer = torch.optim.Adam(self._parameters(), lr=config.lr)
         self.generator = torch.Generator().manual_seed(config.seed)
         self.epoch = 0
         self.kept_head: int | None = None
         self.history: list[dict] = []
+
+    def _parameters(self) -> list[torch.nn.Parameter]:
+        return [*self.model.parameters(), *(self.dynamics.parameters() if self.dynamics is not None else ())]
 
     # --- the loop --------------------------------------------------------------------
 
@@ -155,10 +174,15 @@ class Trainer:
                 group["lr"] = learning_rate(self.config, self.epoch + step / steps)
             index = order[step * self.config.batch_size:(step + 1) * self.config.batch_size]
             weights = loss_weights(self.config, self.epoch + step / steps)
-            loss = self.data.losses(self.model, self.feasibility, weights, index)["total"].sum()
+            loss = self.data.losses(self.model, self.feasibility, weights, index, self.dynamics,
+                                    self.config.failures_keep_final)["total"].sum()
             if weights.initial_mode_prior:
-                points = self.low + (self.high - self.low) * torch.rand(
-                    self.config.prior_points, len(self.low), generator=self.generator).to(self.device)
+                if self.config.prior_on_states:
+                    pick = torch.randint(len(self.valid_states), (self.config.prior_points,), generator=self.generator)
+                    points = self.valid_states[pick.to(self.device)]
+                else:
+                    points = self.low + (self.high - self.low) * torch.rand(
+                        self.config.prior_points, len(self.low), generator=self.generator).to(self.device)
                 loss = loss + weights.initial_mode_prior * initial_mode_prior(self.model(points)).sum()
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
@@ -171,7 +195,8 @@ class Trainer:
         """Every loss term on the whole training set, per hypothesis."""
         out: dict[str, list] = {}
         for start in range(0, len(self.data.states), 1000):
-            terms = self.data.losses(self.model, self.feasibility, self.config.weights, slice(start, start + 1000))
+            terms = self.data.losses(self.model, self.feasibility, self.config.weights, slice(start, start + 1000),
+                                     self.dynamics, self.config.failures_keep_final)
             share = len(self.data.states[start:start + 1000]) / len(self.data.states)
             for key, value in terms.items():
                 out.setdefault(key, []).append(value.cpu().numpy() * share)
@@ -201,7 +226,9 @@ class Trainer:
                              "race_label_accuracy": accuracy.tolist(), "kept": best})
         state = self.optimizer.state_dict()["state"]
         self.model = self.model.keep_head(best).to(self.device)
-        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=self.config.lr)
+        if self.dynamics is not None:
+            self.dynamics = self.dynamics.keep_head(best).to(self.device)
+        self.optimizer = torch.optim.Adam(self._parameters(), lr=self.config.lr)
         self.optimizer.load_state_dict({
             "state": {i: {k: (v[best:best + 1].clone() if v.dim() > 0 else v.clone()) for k, v in s.items()}
                       for i, s in state.items()},
@@ -213,6 +240,8 @@ class Trainer:
 
     def _save_state(self) -> None:
         tensors = {f"model.{k}": v.detach().cpu().contiguous() for k, v in self.model.state_dict().items()}
+        if self.dynamics is not None:
+            tensors.update({f"dyn.{k}": v.detach().cpu().contiguous() for k, v in self.dynamics.state_dict().items()})
         for i, s in self.optimizer.state_dict()["state"].items():
             for k, v in s.items():
                 tensors[f"optim.{i}.{k}"] = torch.as_tensor(v).detach().cpu().contiguous()
@@ -231,8 +260,12 @@ class Trainer:
         tensors = load_file(str(self.workdir / "train_state.safetensors"))
         if meta["kept_head"] is not None:
             self.model = self.model.keep_head(0).to(self.device)
-            self.optimizer = torch.optim.Adam(self.model.parameters(), lr=self.config.lr)
+            if self.dynamics is not None:
+                self.dynamics = self.dynamics.keep_head(0).to(self.device)
+            self.optimizer = torch.optim.Adam(self._parameters(), lr=self.config.lr)
         self.model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
+        if self.dynamics is not None:
+            self.dynamics.load_state_dict({k[4:]: v for k, v in tensors.items() if k.startswith("dyn.")})
         state: dict = {}
         for key, value in tensors.items():
             if key.startswith("optim."):

@@ -1,7 +1,10 @@
 """Named features from raw poses, in one frame: the MuJoCo world frame.
 
-Quaternions are ``(x, y, z, w)`` as robosuite writes them, with the sign chosen so
-``w >= 0`` (q and -q are one rotation; a classifier should not see two).
+Quaternions are ``(x, y, z, w)`` as robosuite writes them. q and -q are one rotation and a
+classifier should see one, so each quaternion's sign is chosen on the hemisphere of a
+reference: ``w >= 0`` for objects; for the end effector, the gripper pointing down at the
+arm's resting yaw (``EEF_REFERENCE``), whose w is 0, so that a top-down hand, the usual
+pose, never flips sign.
 
 - ``<obj>_pos``, ``<obj>_quat``: the object's world pose.
 - ``<obj>_to_robot0_eef_pos``: object position minus end-effector position, world axes.
@@ -34,9 +37,13 @@ def quat_conjugate(q: np.ndarray) -> np.ndarray:
     return q * np.array([-1.0, -1.0, -1.0, 1.0])
 
 
-def canonical_quat(q: np.ndarray) -> np.ndarray:
-    """``q`` with ``w >= 0``."""
-    return np.where(q[..., 3:4] < 0, -q, q)
+IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
+EEF_REFERENCE = np.array([np.sqrt(0.5), np.sqrt(0.5), 0.0, 0.0])
+
+
+def canonical_quat(q: np.ndarray, reference: np.ndarray = IDENTITY) -> np.ndarray:
+    """``q`` or ``-q``, whichever lies on ``reference``'s hemisphere (default: ``w >= 0``)."""
+    return np.where((q * reference).sum(-1, keepdims=True) < 0, -q, q)
 
 
 def pose_features(task, object_pos, object_quat, eef_pos, eef_quat, finger_qpos, target_pos=None) -> dict[str, np.ndarray]:
@@ -54,7 +61,7 @@ def pose_features(task, object_pos, object_quat, eef_pos, eef_quat, finger_qpos,
         out[f"{task.target}_pos"] = target_pos
         out[f"{task.target}_to_robot0_eef_pos"] = target_pos - eef_pos
     out["robot0_eef_pos"] = eef_pos
-    out["robot0_eef_quat"] = canonical_quat(eef_quat)
+    out["robot0_eef_quat"] = canonical_quat(eef_quat, EEF_REFERENCE)
     out["gripper_state"] = (finger_qpos[..., 0] - finger_qpos[..., 1])[..., None]
     return {k: np.asarray(v, dtype=np.float32) for k, v in out.items()}
 

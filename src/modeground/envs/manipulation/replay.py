@@ -9,7 +9,10 @@ step (so pauses, like a closing gripper, keep their length), while one perturbat
 - ``impulse``: the authors' Gaussian impulse: the target is pulled toward Z with a
   Gaussian profile in time, then the replay goes on from where it was;
 - ``gripper``: the gripper command is inverted (open <-> close) for some steps;
-- ``detour+gripper``: a detour and an independent gripper toggle; ``none``: a plain replay.
+- ``detour+gripper``: a detour and an independent gripper toggle;
+- ``stop``: the replay halts at a random path point and holds there (an execution cut
+  short; whether the task is already done there says where the final mode begins);
+- ``none``: a plain replay.
 
 Every random choice is drawn up front from the seed (:func:`plan_replays`), so a replay
 does not depend on which worker runs it or on what ran before.
@@ -25,14 +28,14 @@ from modeground.envs.manipulation.control import pose_action, quat_to_matrix
 from modeground.envs.manipulation.episode import Episode, EpisodeRecorder
 from modeground.envs.manipulation.sim import ManipulationSim
 
-KINDS = ("none", "detour", "impulse", "gripper", "detour+gripper")
+KINDS = ("none", "detour", "impulse", "gripper", "detour+gripper", "stop")
 
 
 @dataclass(frozen=True)
 class ReplayConfig:
     """``kinds``: the mixture replays are drawn from, uniformly. Distances in metres."""
 
-    kinds: tuple[str, ...] = ("detour", "impulse", "gripper", "detour+gripper")
+    kinds: tuple[str, ...] = ("detour", "impulse", "gripper", "detour+gripper", "stop")
     detour_range: float = 0.2       # Z uniform in a box of this half-width around X (z above the table)
     detour_skip: tuple[int, int] = (5, 40)       # path steps from X to Y
     impulse_steps: tuple[int, int] = (10, 30)
@@ -85,6 +88,8 @@ class Path:
 def draw_perturbation(kind: str, path: Path, table_z: float, config: ReplayConfig, rng: np.random.Generator) -> Perturbation:
     n = len(path)
     fields: dict = {"kind": kind}
+    if kind == "stop":
+        fields["start"] = int(rng.integers(1, n - 1))
     if kind in ("detour", "impulse", "detour+gripper"):
         start = int(rng.integers(1, n - 2))
         point = path.pos[start] + rng.uniform(-config.detour_range, config.detour_range, 3)
@@ -115,6 +120,7 @@ class PathTracker:
 
     def __init__(self, path: Path, perturbation: Perturbation, config: ReplayConfig):
         self.path, self.p, self.config = path, perturbation, config
+        self.last = perturbation.start if perturbation.kind == "stop" else len(path) - 1
         self.index = 0        # progress along the path
         self.step_count = 0
         self.leg = "path"     # detour legs: "to_z", "to_y"; impulse: "impulse"
@@ -122,7 +128,7 @@ class PathTracker:
 
     @property
     def done(self) -> bool:
-        return self.index >= len(self.path) - 1 and self.leg == "path"
+        return self.index >= self.last and self.leg == "path"
 
     def command(self, eef_pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         path, p, cfg = self.path, self.p, self.config
@@ -148,9 +154,9 @@ class PathTracker:
             if self.leg_steps >= p.steps:
                 self.leg = "path"
         else:
-            ahead = min(self.index + cfg.lookahead, len(path) - 1)
+            ahead = min(self.index + cfg.lookahead, self.last)
             target, rot = path.pos[ahead], path.rot[ahead]
-            if self.index < len(path) - 1 and np.linalg.norm(eef_pos - path.pos[self.index + 1]) < cfg.tolerance + \
+            if self.index < self.last and np.linalg.norm(eef_pos - path.pos[self.index + 1]) < cfg.tolerance + \
                     np.linalg.norm(path.pos[self.index + 1] - path.pos[self.index]):
                 self.index += 1
         gripper = path.gripper[min(self.index, len(path) - 1)]

@@ -143,6 +143,9 @@ class ManipulationSim:
 
     def step(self, action: np.ndarray) -> None:
         self.env.step(np.asarray(action, dtype=np.float64))
+        # after mj_step, poses lag the integrated state by one physics step; forward makes
+        # what is read now the pose of the state stored now (mj_forward leaves the state be)
+        self.env.sim.forward()
 
     def model_xml(self) -> str:
         return self.env.sim.model.get_xml()

@@ -1,0 +1,164 @@
+"""``modeground run robosuite``: the grounding loop on Lift, Can or Square end to end.
+
+Scripted demonstrations -> the LLM's spec (recorded replies by default) -> perturbed
+replays in a pool of simulators -> the classifier with the dynamics loss and the
+Table 2 ablations -> per-sample mode accuracy against the appendix's rules. Every stage
+writes its result into the run directory and a rerun picks up what is there.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from modeground import __version__
+from modeground.envs.manipulation.dataset import episode_to_trajectory, load_episodes, to_trajectory_set
+from modeground.envs.manipulation.episode import Episode
+from modeground.envs.manipulation.generate import generate_replays
+from modeground.envs.manipulation.replay import ReplayConfig
+from modeground.envs.manipulation.scripted import scripted_demo
+from modeground.envs.manipulation.sim import ManipulationSim
+from modeground.envs.manipulation.tasks import ManipulationTask, get_task
+from modeground.errors import InputError
+from modeground.evaluate import mode_accuracy
+from modeground.grounding.ablations import MANIPULATION_ABLATIONS
+from modeground.grounding.losses import LossWeights
+from modeground.grounding.train import TrainConfig
+from modeground.io import write_json_atomic
+from modeground.llm.planner import LLMConfig, plan_task
+from modeground.pipeline import _peak_memory_mb, fit_grounding
+from modeground.robomimic import write_trajectories
+
+
+def manipulation_train_config() -> TrainConfig:
+    """The training defaults for manipulation (README, "Manipulation"): the dynamics loss
+    (lambda_d 10) places the reach/contact boundary that no success label constrains;
+    the initial-mode prior on training states keeps unconstrained states in mode 0; a
+    failure may end outside the final mode (a dropped object)."""
+    return TrainConfig(epochs=200, race_epochs=30, anneal_epochs=30, batch_size=50, failures_keep_final=False,
+                       prior_on_states=True,
+                       weights=LossWeights(success=300.0, failure=1.0, init_final=1.0, dynamics=10.0,
+                                           initial_mode_prior=0.3))
+
+
+@dataclass(frozen=True)
+class ManipulationRunConfig:
+    """Everything ``modeground run robosuite`` needs to rerun a result (written as config.json)."""
+
+    task: str = "lift"
+    seed: int = 0
+    demos: int = 10
+    replays: int = 200
+    workers: int = 2
+    replay: ReplayConfig = field(default_factory=ReplayConfig)
+    train: TrainConfig = field(default_factory=manipulation_train_config)
+    llm: LLMConfig = field(default_factory=LLMConfig)
+
+
+def record_demos(sim: ManipulationSim, count: int, seed: int, max_tries: int = 3) -> tuple[list[Episode], int]:
+    """``count`` successful scripted demonstrations and how many attempts they took."""
+    demos, attempt = [], 0
+    while len(demos) < count:
+        if attempt >= max_tries * count:
+            raise InputError(f"the scripted {sim.task.name} demonstrator succeeded {len(demos)} times "
+                             f"in {attempt} attempts")
+        episode = scripted_demo(sim, seed * 100_000 + attempt)
+        attempt += 1
+        if episode.success:
+            demos.append(episode)
+    return demos, attempt
+
+
+def plan_manipulation(task: ManipulationTask, llm: LLMConfig):
+    names = tuple(name for name, _ in task.features)
+    result = plan_task(task.description, names, llm.make_backend(), llm.make_cache(), llm.repairs)
+    if result.spec.num_modes != task.num_modes:
+        raise InputError(f"the plan has {result.spec.num_modes} steps, but the ground truth of {task.name} "
+                         f"has {task.num_modes} modes")
+    return result
+
+
+def run_manipulation(config: ManipulationRunConfig, out: str | Path,
+                     progress: Callable[[str, int, int], None] | None = None) -> dict:
+    from modeground import plots
+
+    out = Path(out)
+    task = get_task(config.task)
+    plan = plan_manipulation(task, config.llm)
+    spec = plan.spec
+    out.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(out / "config.json", asdict(config))
+    spec.save(out / "spec.json")
+    (out / "plan_reply.txt").write_text(plan.replies[-1])
+    sim = ManipulationSim(task)
+
+    started = time.perf_counter()
+    demos_path = out / "demos.hdf5"
+    if demos_path.is_file():
+        demos, attempts = load_episodes(task, demos_path), None
+    else:
+        demos, attempts = record_demos(sim, config.demos, config.seed)
+        write_trajectories(demos_path, [episode_to_trajectory(task, d, sim.model_xml()) for d in demos],
+                           sim.env_args())
+    demo_seconds = time.perf_counter() - started
+
+    started = time.perf_counter()
+    finished: list[bool] = []
+
+    def count(episode: Episode) -> None:
+        finished.append(episode.success)
+        if progress:
+            rate = len(finished) / max(time.perf_counter() - started, 1e-9)
+            progress("replays", len(finished), config.replays,
+                     f"{rate:.2f} replays/s, {np.mean(finished):.0%} succeeded")
+
+    replay_config = replace(config.replay, seed=config.seed)
+    if (out / "replays.hdf5").is_file():
+        replays = load_episodes(task, out / "replays.hdf5")
+    else:
+        replays = generate_replays(sim, demos, out / "replays.hdf5", config.replays, replay_config, config.workers,
+                                   progress=count)
+    for name, have, want in (("demonstrations", len(demos), config.demos), ("replays", len(replays), config.replays)):
+        if have != want:
+            raise InputError(f"the run directory holds {have} {name}, but {want} were asked for; "
+                             "use another '--out' or the same settings", str(out))
+    replay_seconds = time.perf_counter() - started
+
+    data = to_trajectory_set(task, demos + replays)
+    demo_set = to_trajectory_set(task, demos)
+    truth = np.full(demo_set.states.shape[:2], -1)
+    for i, demo in enumerate(demos):
+        truth[i, :len(demo)] = demo.true_modes(task, sim.scene)
+
+    results = {"task": task.name, "seed": config.seed, "version": __version__, "demos": len(demos),
+               "demo_attempts": attempts, "replays": len(replays),
+               "replay_success_fraction": float(np.mean([r.success for r in replays])),
+               "replay_seconds": replay_seconds, "demo_seconds": demo_seconds,
+               "replay_steps": int(sum(len(r) for r in replays))}
+    predictions = {}
+    for name in (None, *MANIPULATION_ABLATIONS):
+        label = name or "GLiDE"
+        epochs = config.train.epochs
+        tick = (lambda e, s, label=label: progress(label, e, epochs)) if progress else None
+        model, summary = fit_grounding(spec, data, config.train, out / ("model" if name is None else f"ablations/{name}"),
+                                       ablation=name, resume=True, progress=tick)
+        states = demo_set if name == "no_feature_selection" else demo_set.select_features(spec.features)
+        predicted = model.predict(states.states)
+        predictions[label] = predicted
+        accuracy = mode_accuracy(predicted, truth, demo_set.lengths)
+        if name is None:
+            results["mode_accuracy"] = accuracy
+            results["train_seconds"] = summary["train_seconds"]
+            results["final_losses"] = summary.get("final_losses")
+        else:
+            results.setdefault("ablations", {})[name] = {"mode_accuracy": accuracy,
+                                                        "train_seconds": summary["train_seconds"]}
+    results["peak_memory_mb"] = _peak_memory_mb()
+    plots.plot_method_segmentations(truth, predictions, demo_set.lengths, task.num_modes,
+                                    out / "segmentation.png", [m.name for m in spec.modes])
+    write_json_atomic(out / "results.json", results)
+    return results

@@ -1,0 +1,159 @@
+"""Manipulation: features, ground-truth modes, perturbed replays, HDF5, resume (robosuite extra)."""
+
+from __future__ import annotations
+
+import h5py
+import numpy as np
+import pytest
+
+from modeground.envs.manipulation.features import feature_matrix, pose_features, quat_multiply
+from modeground.envs.manipulation.modes import ground_truth_modes
+from modeground.envs.manipulation.sim import Scene
+from modeground.envs.manipulation.tasks import TASKS
+
+robosuite = pytest.importorskip("robosuite", reason="the [robosuite] extra is not installed")
+
+from modeground.envs.manipulation.dataset import (episode_to_trajectory, load_episodes,  # noqa: E402
+                                                  replay_states, to_trajectory_set)
+from modeground.envs.manipulation.generate import generate_replays  # noqa: E402
+from modeground.envs.manipulation.replay import Path, Perturbation, ReplayConfig, replay  # noqa: E402
+from modeground.envs.manipulation.scripted import scripted_demo  # noqa: E402
+from modeground.envs.manipulation.sim import ManipulationSim  # noqa: E402
+from modeground.robomimic import read_trajectories, write_trajectories  # noqa: E402
+
+
+def test_pose_features_by_hand():
+    half = np.sqrt(0.5)
+    features = pose_features(
+        TASKS["square"], object_pos=np.array([0.1, 0.2, 0.9]), object_quat=np.array([0.0, 0.0, half, half]),
+        eef_pos=np.array([0.0, 0.0, 1.0]), eef_quat=np.array([0.0, 0.0, 0.0, -1.0]),
+        finger_qpos=np.array([0.03, -0.02]), target_pos=np.array([0.2, 0.1, 0.85]))
+    np.testing.assert_allclose(features["nut_to_robot0_eef_pos"], [0.1, 0.2, -0.1], atol=1e-6)
+    np.testing.assert_allclose(features["peg_to_robot0_eef_pos"], [0.2, 0.1, -0.15], atol=1e-6)
+    # the eef is unrotated, so the relative orientation is the nut's own quarter turn about z
+    np.testing.assert_allclose(features["nut_to_robot0_eef_quat"], [0, 0, half, half], atol=1e-6)
+    np.testing.assert_allclose(features["gripper_state"], [0.05])
+    row = feature_matrix(TASKS["square"], features)
+    assert row.shape == (len(TASKS["square"].feature_names),)
+    assert row[TASKS["square"].feature_names.index("gripper_state")] == pytest.approx(0.05)
+
+
+def test_quaternion_signs_follow_their_reference():
+    down = np.array([-0.6, -0.8, 0.0, 0.0])  # a top-down hand with its w at 0
+    eef = pose_features(TASKS["lift"], np.zeros(3), np.array([0, 0, 0.6, -0.8]), np.zeros(3), down, np.zeros(2))
+    np.testing.assert_allclose(eef["robot0_eef_quat"], [0.6, 0.8, 0, 0])
+    np.testing.assert_allclose(eef["cube_quat"], [0, 0, -0.6, 0.8])
+
+
+def test_quat_multiply_composes_rotations():
+    quarter = np.array([0.0, 0.0, np.sqrt(0.5), np.sqrt(0.5)])
+    np.testing.assert_allclose(quat_multiply(quarter, quarter), [0, 0, 1, 0], atol=1e-12)
+
+
+def test_ground_truth_rules_follow_events_in_order():
+    scene = Scene(table_z=0.8)
+    contact = np.array([0, 0, 1, 1, 0, 0, 0], bool)
+    z = np.array([0.82, 0.82, 0.82, 0.83, 0.835, 0.9, 0.81])
+    modes = ground_truth_modes(TASKS["lift"], scene, contact, np.c_[np.zeros((7, 2)), z])
+    # contact at step 2, above 4 cm from step 5; later events never move a mode back
+    assert modes.tolist() == [0, 0, 1, 1, 1, 2, 2]
+
+
+@pytest.fixture(scope="module")
+def lift():
+    sim = ManipulationSim(TASKS["lift"])
+    demos = [scripted_demo(sim, seed) for seed in (0, 1)]
+    return sim, demos
+
+
+def test_features_match_the_simulator(lift):
+    sim, _ = lift
+    sim.reset(3)
+    row = sim.features()
+    names = TASKS["lift"].feature_names
+    data = sim.env.sim.data
+    eef = data.site_xpos[sim.eef_site]
+    cube = data.body_xpos[sim.object_body]
+    np.testing.assert_allclose(row[[names.index(f"robot0_eef_pos[{i}]") for i in range(3)]], eef, atol=1e-6)
+    np.testing.assert_allclose(row[[names.index(f"cube_to_robot0_eef_pos[{i}]") for i in range(3)]], cube - eef,
+                               atol=1e-6)
+
+
+def test_scripted_demo_succeeds_and_passes_the_modes_in_order(lift):
+    sim, demos = lift
+    for demo in demos:
+        assert demo.success
+        modes = demo.true_modes(TASKS["lift"], sim.scene)
+        assert modes[0] == 0 and modes[-1] == 2
+        assert (np.diff(modes) >= 0).all() and set(modes) == {0, 1, 2}
+
+
+def test_perturbations_change_the_outcome_as_expected(lift):
+    sim, demos = lift
+    path = Path.of(TASKS["lift"], demos[0])
+    config = ReplayConfig()
+    modes = demos[0].true_modes(TASKS["lift"], sim.scene)
+    holding = int(np.flatnonzero(modes == 2)[0])  # the cube is up and held
+    assert replay(sim, path, Perturbation(), config).success
+    far = tuple(path.pos[5] + [0.0, 0.1, 0.05])
+    assert replay(sim, path, Perturbation("detour", start=5, end=10, point=far), config).success
+    assert replay(sim, path, Perturbation("impulse", start=5, point=far, steps=15), config).success
+    opened = Perturbation("gripper", toggle_start=holding, toggle_steps=25)
+    assert not replay(sim, path, opened, config).success  # opening while holding drops the cube
+    assert not replay(sim, path, Perturbation("stop", start=holding - 20), config).success
+
+
+def test_replays_are_reproducible_whatever_ran_before(lift):
+    sim, demos = lift
+    path = Path.of(TASKS["lift"], demos[1])
+    detour = Perturbation("detour", start=8, end=20, point=tuple(path.pos[8] + [0.1, 0.0, 0.0]))
+    first = replay(sim, path, detour, ReplayConfig())
+    scripted_demo(sim, 7)
+    again = replay(sim, path, detour, ReplayConfig())
+    np.testing.assert_array_equal(first.states, again.states)
+
+
+def test_hdf5_round_trip_reads_like_robomimic(lift, tmp_path):
+    sim, demos = lift
+    task = TASKS["lift"]
+    write_trajectories(tmp_path / "demos.hdf5", [episode_to_trajectory(task, d, sim.model_xml()) for d in demos],
+                       sim.env_args())
+    with h5py.File(tmp_path / "demos.hdf5", "r") as f:  # what a robomimic reader looks at
+        assert sorted(f["data"].keys()) == ["demo_0", "demo_1"]
+        assert f["data"].attrs["total"] == sum(len(d) for d in demos)
+        group = f["data/demo_1"]
+        assert group.attrs["num_samples"] == len(demos[1])
+        assert group["obs/cube_pos"].shape == (len(demos[1]), 3)
+        assert group["actions"].shape == (len(demos[1]), 7)
+        assert group["dones"][-1] == 1 and group.attrs["success"]
+        assert "<mujoco" in group.attrs["model_file"]
+    loaded = load_episodes(task, tmp_path / "demos.hdf5")
+    np.testing.assert_array_equal(loaded[1].features, demos[1].features)
+    # features recomputed from the states alone, as for robomimic's own files
+    features, contact, _ = replay_states(sim, demos[1].states)
+    np.testing.assert_allclose(features, demos[1].features, atol=1e-5)
+    np.testing.assert_array_equal(contact, demos[1].contact)
+    data = to_trajectory_set(task, loaded)
+    assert data.lengths.tolist() == [len(d) for d in demos]
+
+
+def test_interrupted_generation_resumes_to_the_same_file(lift, tmp_path):
+    sim, demos = lift
+    config = ReplayConfig(kinds=("detour", "gripper", "stop"), seed=3)
+    whole = generate_replays(sim, demos, tmp_path / "a.hdf5", 5, config, workers=1, chunk=2)
+    seen = []
+
+    def interrupt(_episode):
+        seen.append(1)
+        if len(seen) == 3:  # the first part (2 replays) is on disk, the second is not
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        generate_replays(sim, demos, tmp_path / "b.hdf5", 5, config, workers=1, chunk=2, progress=interrupt)
+    assert sorted(p.name for p in (tmp_path / "b.hdf5.parts").iterdir()) == ["manifest.json", "part_00000.hdf5"]
+    resumed = generate_replays(sim, demos, tmp_path / "b.hdf5", 5, config, workers=1, chunk=2)
+    assert (tmp_path / "a.hdf5").read_bytes() == (tmp_path / "b.hdf5").read_bytes()
+    assert [e.success for e in resumed] == [e.success for e in whole]
+    trajectories, env_args = read_trajectories(tmp_path / "b.hdf5")
+    assert env_args["env_name"] == "Lift" and len(trajectories) == 5
+    assert {t.info["perturbation"]["kind"] for t in trajectories} <= {"detour", "gripper", "stop"}
