@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import h5py
 import numpy as np
 import pytest
@@ -157,3 +159,26 @@ def test_interrupted_generation_resumes_to_the_same_file(lift, tmp_path):
     trajectories, env_args = read_trajectories(tmp_path / "b.hdf5")
     assert env_args["env_name"] == "Lift" and len(trajectories) == 5
     assert {t.info["perturbation"]["kind"] for t in trajectories} <= {"detour", "gripper", "stop"}
+
+
+def test_run_robosuite_end_to_end_and_rerun(tmp_path):
+    from typer.testing import CliRunner
+
+    from modeground.cli import app
+
+    runner = CliRunner()
+    args = ["run", "robosuite", "--task", "lift", "--demos", "2", "--replays", "4", "--workers", "1",
+            "--epochs", "3", "--hypotheses", "2", "--out", str(tmp_path / "run")]
+    first = runner.invoke(app, args)
+    assert first.exit_code == 0, first.output
+    results = json.loads((tmp_path / "run" / "results.json").read_text())
+    assert 0.0 <= results["mode_accuracy"] <= 1.0
+    assert set(results["ablations"]) == {"no_dynamics", "no_prediction_losses", "no_feature_selection", "kmeans"}
+    assert results["replays"] == 4 and results["demos"] == 2
+    for name in ("demos.hdf5", "replays.hdf5", "spec.json", "segmentation.png", "model/model.safetensors"):
+        assert (tmp_path / "run" / name).is_file(), name
+    again = runner.invoke(app, args)  # picks up demos, replays and models
+    assert again.exit_code == 0, again.output
+    assert json.loads((tmp_path / "run" / "results.json").read_text())["mode_accuracy"] == results["mode_accuracy"]
+    other = runner.invoke(app, [*args[:7], "5", *args[8:]])
+    assert other.exit_code == 2 and "holds 4 replays" in other.output

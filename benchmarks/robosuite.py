@@ -1,0 +1,103 @@
+"""Manipulation benchmarks (the [robosuite] extra). Run on demand, not as a test:
+
+    python benchmarks/robosuite.py table --tasks lift can square --out bench/robosuite.json
+    python benchmarks/robosuite.py throughput --task lift --replays 40
+    python benchmarks/robosuite.py show --out bench/robosuite.json   # the README's table
+
+``table`` runs ``modeground run robosuite`` per task (defaults: 10 demos, 200 replays,
+2 workers) into bench/robosuite_<task>/ and records its results and wall time; rows
+already in --out are skipped. ``throughput`` compares, in one process, the step rate of
+one simulator with that of the worker pool.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from modeground.io import write_json_atomic
+
+METHODS = ("GLiDE", "no_dynamics", "no_prediction_losses", "no_feature_selection", "kmeans")
+
+
+def table(args) -> None:
+    rows = json.loads(args.out.read_text()) if args.out.is_file() else []
+    for task in args.tasks:
+        if any(r["task"] == task and r["seed"] == args.seed for r in rows):
+            continue
+        run = args.out.parent / f"robosuite_{task}_{args.seed}"
+        started = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "modeground", "run", "robosuite", "--task", task, "--seed",
+                        str(args.seed), "--replays", str(args.replays), "--workers", str(args.workers),
+                        "--out", str(run)], check=True)
+        results = json.loads((run / "results.json").read_text())
+        rows.append({**results, "wall_seconds": time.perf_counter() - started})
+        write_json_atomic(args.out, rows)
+    show(args)
+
+
+def show(args) -> None:
+    rows = {r["task"]: r for r in json.loads(args.out.read_text())}
+    tasks = [t for t in ("can", "lift", "square") if t in rows]
+    print("| Method | " + " | ".join(t.capitalize() for t in tasks) + " |")
+    print("|---|" + "---|" * len(tasks))
+    for method in METHODS:
+        cells = [rows[t]["mode_accuracy"] if method == "GLiDE" else rows[t]["ablations"][method]["mode_accuracy"]
+                 for t in tasks]
+        print(f"| {method} | " + " | ".join(f"{c:.3f}" for c in cells) + " |")
+    for t in tasks:
+        r = rows[t]
+        print(f"{t}: {r['replays']} replays in {r['replay_seconds']:.0f} s "
+              f"({60 * r['replays'] / r['replay_seconds']:.1f}/min, {r['replay_success_fraction']:.0%} successful), "
+              f"training {r['train_seconds']:.0f} s, whole run {r['wall_seconds']:.0f} s, "
+              f"peak {r['peak_memory_mb']:.0f} MB")
+
+
+def throughput(args) -> None:
+    from modeground.envs.manipulation.generate import generate_replays
+    from modeground.envs.manipulation.replay import ReplayConfig
+    from modeground.envs.manipulation.scripted import scripted_demo
+    from modeground.envs.manipulation.sim import ManipulationSim
+    from modeground.envs.manipulation.tasks import get_task
+
+    sim = ManipulationSim(get_task(args.task))
+    demos = [scripted_demo(sim, seed) for seed in range(4)]
+    rates = {}
+    for workers in (1, args.workers):
+        out = Path(f"bench/throughput_{args.task}_{workers}.hdf5")
+        out.unlink(missing_ok=True)
+        started = time.perf_counter()
+        episodes = generate_replays(sim, demos, out, args.replays, ReplayConfig(), workers=workers)
+        seconds = time.perf_counter() - started
+        steps = sum(len(e) for e in episodes)
+        rates[workers] = steps / seconds
+        print(f"{workers} worker(s): {args.replays} replays, {steps} steps in {seconds:.1f} s: "
+              f"{60 * args.replays / seconds:.1f} replays/min, {steps / seconds:.0f} steps/s")
+    print(f"pool / (one simulator x {args.workers}) = {rates[args.workers] / (args.workers * rates[1]):.2f}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    sub = parser.add_subparsers(dest="command", required=True)
+    t = sub.add_parser("table")
+    t.add_argument("--tasks", nargs="+", default=["lift", "can", "square"])
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--replays", type=int, default=200)
+    t.add_argument("--workers", type=int, default=2)
+    t.add_argument("--out", type=Path, default=Path("bench/robosuite.json"))
+    s = sub.add_parser("show")
+    s.add_argument("--out", type=Path, default=Path("bench/robosuite.json"))
+    p = sub.add_parser("throughput")
+    p.add_argument("--task", default="lift")
+    p.add_argument("--replays", type=int, default=40)
+    p.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    {"table": table, "show": show, "throughput": throughput}[args.command](args)
+
+
+if __name__ == "__main__":
+    main()
