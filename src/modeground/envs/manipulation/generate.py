@@ -42,13 +42,14 @@ def _run_one(job: tuple[ReplayPath, Perturbation, ReplayConfig]) -> Episode:
     return replay(_worker_sim, *job)
 
 
-def _results(task: ManipulationTask, jobs: list, workers: int) -> Iterator[Episode]:
+def _results(sim: ManipulationSim, jobs: list, workers: int) -> Iterator[Episode]:
+    """Replays in plan order: in this process with ``sim`` for one worker, else in a pool."""
     if workers <= 1:
-        _init_worker(task.name)
-        yield from map(_run_one, jobs)
+        yield from (replay(sim, *job) for job in jobs)
         return
     context = multiprocessing.get_context("spawn")  # a fresh interpreter: no torch or MuJoCo state forked
-    with ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker, initargs=(task.name,)) as pool:
+    with ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker,
+                             initargs=(sim.task.name,)) as pool:
         yield from pool.map(_run_one, jobs)
 
 
@@ -87,7 +88,7 @@ def generate_replays(sim: ManipulationSim, demos: list[Episode], out: str | Path
                 progress and progress(episode)
     missing = [s for s in range(0, count, chunk) if s not in done]
     model_file = sim.model_xml()
-    results = _results(task, [(paths[d], p, config) for s in missing for d, p in plan[s:s + chunk]], workers)
+    results = _results(sim, [(paths[d], p, config) for s in missing for d, p in plan[s:s + chunk]], workers)
     for start in missing:
         batch = []
         for _ in range(min(chunk, count - start)):

@@ -33,9 +33,11 @@ KINDS = ("none", "detour", "impulse", "gripper", "detour+gripper", "stop")
 
 @dataclass(frozen=True)
 class ReplayConfig:
-    """``kinds``: the mixture replays are drawn from, uniformly. Distances in metres."""
+    """``kinds``: the mixture replays are drawn from, uniformly (``stop`` is left out by
+    default: on Lift it changed accuracy by 0.006, on Can it cost 0.1, README). Distances
+    in metres."""
 
-    kinds: tuple[str, ...] = ("detour", "impulse", "gripper", "detour+gripper", "stop")
+    kinds: tuple[str, ...] = ("detour", "impulse", "gripper", "detour+gripper")
     detour_range: float = 0.2       # Z uniform in a box of this half-width around X (z above the table)
     detour_skip: tuple[int, int] = (5, 40)       # path steps from X to Y
     impulse_steps: tuple[int, int] = (10, 30)
@@ -43,6 +45,7 @@ class ReplayConfig:
     tolerance: float = 0.015        # how close counts as "at" a path point
     lookahead: int = 3
     settle_steps: int = 15          # held at the path's end before the success check
+    extra_steps: int = 200          # a replay stuck behind an obstacle ends this far past the demo's length
     seed: int = 0
 
 
@@ -171,7 +174,7 @@ def replay(sim: ManipulationSim, path: Path, perturbation: Perturbation, config:
     sim.reset_to(path.start_state)
     tracker = PathTracker(path, perturbation, config)
     recorder = EpisodeRecorder(sim)
-    max_steps = 3 * len(path) + 200
+    max_steps = len(path) + config.extra_steps
     settle = 0
     while settle < config.settle_steps and len(recorder.rows["actions"]) < max_steps:
         poses = sim.raw_poses()
