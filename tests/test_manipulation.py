@@ -182,3 +182,18 @@ def test_run_robosuite_end_to_end_and_rerun(tmp_path):
     assert json.loads((tmp_path / "run" / "results.json").read_text())["mode_accuracy"] == results["mode_accuracy"]
     other = runner.invoke(app, [*args[:7], "5", *args[8:]])
     assert other.exit_code == 2 and "holds 4 replays" in other.output
+
+
+def test_gymnasium_env_passes_the_checker_and_replays_a_demo(lift):
+    from gymnasium.utils.env_checker import check_env
+
+    from modeground.envs.manipulation.env import ManipulationEnv
+
+    _, demos = lift
+    env = ManipulationEnv(TASKS["lift"], max_steps=200)
+    check_env(env, skip_render_check=True)
+    obs, _ = env.reset(seed=0)  # the placement of the scripted demo of seed 0
+    np.testing.assert_allclose(obs, demos[0].features[0], atol=1e-6)
+    for action in demos[0].actions:
+        obs, reward, terminated, truncated, info = env.step(action)
+    assert terminated and reward == 1.0 and info["success"]

@@ -7,6 +7,7 @@ one process replays many trajectories cheaply.
 
 from __future__ import annotations
 
+import logging
 import os
 from dataclasses import dataclass
 
@@ -19,13 +20,29 @@ from modeground.errors import InputError
 CONTROL_FREQ = 20
 
 
+def _errors_only(record: logging.LogRecord) -> bool:
+    return record.levelno >= logging.ERROR
+
+
+def _warnings_and_up(record: logging.LogRecord) -> bool:
+    return record.levelno >= logging.WARNING
+
+
 def import_robosuite():
-    """robosuite, or a clear error naming the extra to install."""
+    """robosuite, or a clear error naming the extra to install. Its import-time warnings
+    (no private macro file, optional robot models) and its per-environment INFO lines are
+    dropped; its warnings after import are kept."""
     os.environ.setdefault("MUJOCO_GL", "egl")
+    logger = logging.getLogger("robosuite_logs")
+    logger.addFilter(_errors_only)
     try:
         import robosuite
     except ImportError:
         raise InputError("robosuite is not installed; install the extra: pip install 'modeground[robosuite]'") from None
+    finally:
+        logger.removeFilter(_errors_only)
+    if _warnings_and_up not in logger.filters:
+        logger.addFilter(_warnings_and_up)
     return robosuite
 
 
