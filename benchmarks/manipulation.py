@@ -1,8 +1,8 @@
 """Manipulation benchmarks (the [robosuite] extra). Run on demand, not as a test:
 
-    python benchmarks/robosuite.py table --tasks lift can square --out bench/robosuite.json
-    python benchmarks/robosuite.py throughput --task lift --replays 40
-    python benchmarks/robosuite.py show --out bench/robosuite.json   # the README's table
+    python benchmarks/manipulation.py table --tasks lift can square --out bench/robosuite.json
+    python benchmarks/manipulation.py throughput --task lift --replays 40
+    python benchmarks/manipulation.py show --out bench/robosuite.json   # the README's table
 
 ``table`` runs ``modeground run robosuite`` per task (defaults: 10 demos, 200 replays,
 2 workers) into bench/robosuite_<task>/ and records its results and wall time; rows
