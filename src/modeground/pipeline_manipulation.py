@@ -74,6 +74,7 @@ def record_demos(sim: ManipulationSim, count: int, seed: int, max_tries: int = 3
 
 
 def plan_manipulation(task: ManipulationTask, llm: LLMConfig):
+    """The task's spec through the LLM path (the recorded replies by default)."""
     names = tuple(name for name, _ in task.features)
     result = plan_task(task.description, names, llm.make_backend(), llm.make_cache(), llm.repairs)
     if result.spec.num_modes != task.num_modes:
@@ -82,8 +83,39 @@ def plan_manipulation(task: ManipulationTask, llm: LLMConfig):
     return result
 
 
+def _demos(sim: ManipulationSim, config: ManipulationRunConfig, out: Path) -> tuple[list[Episode], int | None]:
+    """The run's demonstrations (recorded once, then read back) and the attempts they took."""
+    path = out / "demos.hdf5"
+    if path.is_file():
+        return load_episodes(sim.task, path), None
+    demos, attempts = record_demos(sim, config.demos, config.seed)
+    write_trajectories(path, [episode_to_trajectory(sim.task, d, sim.model_xml()) for d in demos], sim.env_args())
+    return demos, attempts
+
+
+def _replays(sim: ManipulationSim, demos: list[Episode], config: ManipulationRunConfig, out: Path,
+             progress) -> list[Episode]:
+    """The run's replays: read back when complete, else generated (resuming any parts)."""
+    path = out / "replays.hdf5"
+    if path.is_file():
+        return load_episodes(sim.task, path)
+    started = time.perf_counter()
+    finished: list[bool] = []
+
+    def count(episode: Episode) -> None:
+        finished.append(episode.success)
+        if progress:
+            rate = len(finished) / max(time.perf_counter() - started, 1e-9)
+            progress("replays", len(finished), config.replays, f"{rate:.2f} replays/s, {np.mean(finished):.0%} succeeded")
+
+    return generate_replays(sim, demos, path, config.replays, replace(config.replay, seed=config.seed),
+                            config.workers, progress=count)
+
+
 def run_manipulation(config: ManipulationRunConfig, out: str | Path,
-                     progress: Callable[[str, int, int], None] | None = None) -> dict:
+                     progress: Callable[..., None] | None = None) -> dict:
+    """The whole loop in ``out``; returns (and writes) ``results.json``'s content.
+    ``progress(stage, done, total[, note])`` reports replays and training epochs."""
     from modeground import plots
 
     out = Path(out)
@@ -95,70 +127,50 @@ def run_manipulation(config: ManipulationRunConfig, out: str | Path,
     spec.save(out / "spec.json")
     (out / "plan_reply.txt").write_text(plan.replies[-1])
     sim = ManipulationSim(task)
-
     started = time.perf_counter()
-    demos_path = out / "demos.hdf5"
-    if demos_path.is_file():
-        demos, attempts = load_episodes(task, demos_path), None
-    else:
-        demos, attempts = record_demos(sim, config.demos, config.seed)
-        write_trajectories(demos_path, [episode_to_trajectory(task, d, sim.model_xml()) for d in demos],
-                           sim.env_args())
+    demos, attempts = _demos(sim, config, out)
     demo_seconds = time.perf_counter() - started
-
-    started = time.perf_counter()
-    finished: list[bool] = []
-
-    def count(episode: Episode) -> None:
-        finished.append(episode.success)
-        if progress:
-            rate = len(finished) / max(time.perf_counter() - started, 1e-9)
-            progress("replays", len(finished), config.replays,
-                     f"{rate:.2f} replays/s, {np.mean(finished):.0%} succeeded")
-
-    replay_config = replace(config.replay, seed=config.seed)
-    if (out / "replays.hdf5").is_file():
-        replays = load_episodes(task, out / "replays.hdf5")
-    else:
-        replays = generate_replays(sim, demos, out / "replays.hdf5", config.replays, replay_config, config.workers,
-                                   progress=count)
+    replays = _replays(sim, demos, config, out, progress)
+    replay_seconds = time.perf_counter() - started - demo_seconds
     for name, have, want in (("demonstrations", len(demos), config.demos), ("replays", len(replays), config.replays)):
         if have != want:
             raise InputError(f"the run directory holds {have} {name}, but {want} were asked for; "
                              "use another '--out' or the same settings", str(out))
-    replay_seconds = time.perf_counter() - started
-
-    data = to_trajectory_set(task, demos + replays)
-    demo_set = to_trajectory_set(task, demos)
-    truth = np.full(demo_set.states.shape[:2], -1)
-    for i, demo in enumerate(demos):
-        truth[i, :len(demo)] = demo.true_modes(task, sim.scene)
-
     results = {"task": task.name, "seed": config.seed, "version": __version__, "demos": len(demos),
                "demo_attempts": attempts, "replays": len(replays),
                "replay_success_fraction": float(np.mean([r.success for r in replays])),
                "replay_seconds": replay_seconds, "demo_seconds": demo_seconds,
                "replay_steps": int(sum(len(r) for r in replays))}
-    predictions = {}
-    for name in (None, *MANIPULATION_ABLATIONS):
-        label = name or "GLiDE"
-        epochs = config.train.epochs
-        tick = (lambda e, s, label=label: progress(label, e, epochs)) if progress else None
-        model, summary = fit_grounding(spec, data, config.train, out / ("model" if name is None else f"ablations/{name}"),
-                                       ablation=name, resume=True, progress=tick)
-        states = demo_set if name == "no_feature_selection" else demo_set.select_features(spec.features)
-        predicted = model.predict(states.states)
-        predictions[label] = predicted
-        accuracy = mode_accuracy(predicted, truth, demo_set.lengths)
-        if name is None:
-            results["mode_accuracy"] = accuracy
-            results["train_seconds"] = summary["train_seconds"]
-            results["final_losses"] = summary.get("final_losses")
-        else:
-            results.setdefault("ablations", {})[name] = {"mode_accuracy": accuracy,
-                                                        "train_seconds": summary["train_seconds"]}
+    demo_set = to_trajectory_set(task, demos)
+    truth = np.full(demo_set.states.shape[:2], -1)
+    for i, demo in enumerate(demos):
+        truth[i, :len(demo)] = demo.true_modes(task, sim.scene)
+    predictions = _grounding_table(spec, to_trajectory_set(task, demos + replays), demo_set, truth, config, out,
+                                   results, progress)
     results["peak_memory_mb"] = _peak_memory_mb()
     plots.plot_method_segmentations(truth, predictions, demo_set.lengths, task.num_modes,
                                     out / "segmentation.png", [m.name for m in spec.modes])
     write_json_atomic(out / "results.json", results)
     return results
+
+
+def _grounding_table(spec, data, demo_set, truth: np.ndarray, config: ManipulationRunConfig, out: Path,
+                     results: dict, progress) -> dict[str, np.ndarray]:
+    """Trains GLiDE and each ablation (resuming), fills ``results``' ``mode_accuracy`` and
+    ``ablations``; returns each method's predicted modes of the demonstrations ``(N, T)``."""
+    predictions = {}
+    for name in (None, *MANIPULATION_ABLATIONS):
+        label = name or "GLiDE"
+        tick = (lambda e, s, label=label: progress(label, e, config.train.epochs)) if progress else None
+        model, summary = fit_grounding(spec, data, config.train, out / ("model" if name is None else f"ablations/{name}"),
+                                       ablation=name, resume=True, progress=tick)
+        states = demo_set if name == "no_feature_selection" else demo_set.select_features(spec.features)
+        predictions[label] = model.predict(states.states)
+        accuracy = mode_accuracy(predictions[label], truth, demo_set.lengths)
+        if name is None:
+            results.update(mode_accuracy=accuracy, train_seconds=summary["train_seconds"],
+                           final_losses=summary.get("final_losses"))
+        else:
+            results.setdefault("ablations", {})[name] = {"mode_accuracy": accuracy,
+                                                        "train_seconds": summary["train_seconds"]}
+    return predictions
