@@ -12,11 +12,11 @@ from modeground.envs.manipulation.features import feature_matrix, pose_features,
 from modeground.envs.manipulation.modes import ground_truth_modes
 from modeground.envs.manipulation.sim import Scene
 from modeground.envs.manipulation.tasks import TASKS
+from modeground.errors import InputError
 
 robosuite = pytest.importorskip("robosuite", reason="the [robosuite] extra is not installed")
 
-from modeground.envs.manipulation.dataset import (episode_to_trajectory, load_episodes,  # noqa: E402
-                                                  replay_states, to_trajectory_set)
+from modeground.envs.manipulation.dataset import episode_to_trajectory, load_episodes, to_trajectory_set  # noqa: E402
 from modeground.envs.manipulation.generate import generate_replays  # noqa: E402
 from modeground.envs.manipulation.replay import Path, Perturbation, ReplayConfig, replay  # noqa: E402
 from modeground.envs.manipulation.scripted import scripted_demo  # noqa: E402
@@ -131,10 +131,18 @@ def test_hdf5_round_trip_reads_like_robomimic(lift, tmp_path):
         assert "<mujoco" in group.attrs["model_file"]
     loaded = load_episodes(task, tmp_path / "demos.hdf5")
     np.testing.assert_array_equal(loaded[1].features, demos[1].features)
-    # features recomputed from the states alone, as for robomimic's own files
-    features, contact, _ = replay_states(sim, demos[1].states)
-    np.testing.assert_allclose(features, demos[1].features, atol=1e-5)
-    np.testing.assert_array_equal(contact, demos[1].contact)
+    # a file with robosuite's own obs keys only, as robomimic writes: features and contacts
+    # are recomputed from the states
+    from modeground.robomimic import Trajectory
+
+    bare = [Trajectory({"robot0_eef_pos": d.features[:, :3]}, d.actions, d.states) for d in demos]
+    write_trajectories(tmp_path / "ph.hdf5", bare, sim.env_args())
+    with pytest.raises(InputError, match="needs the simulator"):
+        load_episodes(task, tmp_path / "ph.hdf5")
+    recomputed = load_episodes(task, tmp_path / "ph.hdf5", sim)
+    np.testing.assert_allclose(recomputed[1].features, demos[1].features, atol=1e-5)
+    np.testing.assert_array_equal(recomputed[1].contact, demos[1].contact)
+    assert recomputed[1].success  # robomimic's files hold successful demonstrations
     data = to_trajectory_set(task, loaded)
     assert data.lengths.tolist() == [len(d) for d in demos]
 
