@@ -103,12 +103,13 @@ def augment(task: Path = typer.Option(..., help="task file"), demos: Path = type
                       "raw_success_fraction": round(report.raw_success_fraction, 4), "generated": report.generated}))
 
 
-def _train_config(seed: int, epochs: Optional[int], hypotheses: Optional[int]):
+def _train_config(seed: int, epochs: Optional[int], hypotheses: Optional[int], base=None):
+    """``base`` (default: the nav defaults, ``TrainConfig()``) with the command's overrides."""
     from dataclasses import replace
 
     from modeground.grounding.train import TrainConfig
 
-    config = TrainConfig(seed=seed)
+    config = replace(base or TrainConfig(), seed=seed)
     if epochs is not None:
         config = replace(config, epochs=epochs, race_epochs=min(config.race_epochs, epochs))
     if hypotheses is not None:
@@ -269,17 +270,13 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
                   out: Path = typer.Option(..., help="run directory (a rerun continues what is there)")) -> None:
     """Manipulation grounding (Table 2): demos, replays in MuJoCo, training with the dynamics loss,
     ablations, mode accuracy against the appendix rules, plots. Needs the [robosuite] extra."""
-    from dataclasses import replace
-
     from modeground.llm.planner import LLMConfig
     from modeground.pipeline_manipulation import ManipulationRunConfig, manipulation_train_config, run_manipulation
 
     with _user_errors():
         if demos < 1 or replays < 1 or workers < 1:
             raise InputError("options '--demos', '--replays' and '--workers' must be at least 1")
-        train = manipulation_train_config()
-        train = replace(train, seed=seed, **{k: v for k, v in (("epochs", epochs), ("hypotheses", hypotheses))
-                                             if v is not None})
+        train = _train_config(seed, epochs, hypotheses, manipulation_train_config())
         config = ManipulationRunConfig(task=task, seed=seed, demos=demos, replays=replays, workers=workers,
                                        train=train, llm=LLMConfig(backend=backend, model=model, base_url=base_url))
         with _progress("", train.epochs) as update:

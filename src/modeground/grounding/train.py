@@ -136,7 +136,7 @@ class Trainer:
         valid = data.states[data.mask]
         self.model.set_normalization(valid)
         self.low, self.high = torch.from_numpy(valid.min(0)), torch.from_numpy(valid.max(0))  # the prior's box
-        self.valid_states = torch.from_numpy(valid).to(self.device)
+        self.valid_states = torch.from_numpy(valid).to(self.device) if config.prior_on_states else None
         self.optimizer = torch.optim.Adam(self._parameters(), lr=config.lr)
         self.generator = torch.Generator().manual_seed(config.seed)
         self.epoch = 0

@@ -68,5 +68,4 @@ def pose_features(task, object_pos, object_quat, eef_pos, eef_quat, finger_qpos,
 
 def feature_matrix(task, features: dict[str, np.ndarray]) -> np.ndarray:
     """``(..., D) float32`` columns in ``task.feature_names`` order."""
-    return np.concatenate([np.asarray(features[name], dtype=np.float32).reshape(*features[name].shape[:-1], width)
-                           for name, width in task.features], axis=-1)
+    return np.concatenate([features[name] for name, _ in task.features], axis=-1).astype(np.float32)

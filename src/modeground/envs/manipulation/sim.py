@@ -153,7 +153,6 @@ class ManipulationSim:
         self.env.sim.forward()
         robot = self.env.robots[0]
         robot.part_controllers["right"].update_initial_joints(self.env.sim.data.qpos[robot._ref_joint_pos_indexes])
-        self._bind()
 
     def state(self) -> np.ndarray:
         return np.array(self.env.sim.get_state().flatten())
