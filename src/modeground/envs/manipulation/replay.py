@@ -138,7 +138,7 @@ class PathTracker:
         if self.leg == "path" and self.index == p.start and p.kind in ("detour", "detour+gripper", "impulse") \
                 and self.leg_steps == 0:
             self.leg = "impulse" if p.kind == "impulse" else "to_z"
-        here = min(self.index, len(path) - 1)
+        here = self.index  # never past the path's end: the tracker stops at self.last, a detour rejoins at p.end
         if self.leg == "to_z":
             target, rot = np.array(p.point), path.rot[here]
             self.leg_steps += 1
@@ -162,7 +162,7 @@ class PathTracker:
             if self.index < self.last and np.linalg.norm(eef_pos - path.pos[self.index + 1]) < cfg.tolerance + \
                     np.linalg.norm(path.pos[self.index + 1] - path.pos[self.index]):
                 self.index += 1
-        gripper = path.gripper[min(self.index, len(path) - 1)]
+        gripper = path.gripper[self.index]
         if p.toggle_start <= self.step_count < p.toggle_start + p.toggle_steps:
             gripper = -gripper
         self.step_count += 1
