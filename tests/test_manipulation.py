@@ -19,7 +19,7 @@ robosuite = pytest.importorskip("robosuite", reason="the [robosuite] extra is no
 from modeground.envs.manipulation.dataset import episode_to_trajectory, load_episodes, to_trajectory_set  # noqa: E402
 from modeground.envs.manipulation.generate import generate_replays  # noqa: E402
 from modeground.envs.manipulation.replay import Path, Perturbation, ReplayConfig, replay  # noqa: E402
-from modeground.envs.manipulation.scripted import scripted_demo  # noqa: E402
+from modeground.envs.manipulation.scripted import SCRIPTS, run_script, scripted_demo  # noqa: E402
 from modeground.envs.manipulation.sim import ManipulationSim  # noqa: E402
 from modeground.robomimic import read_trajectories, write_trajectories  # noqa: E402
 
@@ -88,6 +88,20 @@ def test_scripted_demo_succeeds_and_passes_the_modes_in_order(lift):
         modes = demo.true_modes(TASKS["lift"], sim.scene)
         assert modes[0] == 0 and modes[-1] == 2
         assert (np.diff(modes) >= 0).all() and set(modes) == {0, 1, 2}
+
+
+def test_demo_moves_on_once_the_arm_stops_closing_in():
+    """Carrying the can, the controller settles ~2 cm short of the target under its weight:
+    the carry must end there, not hover until its step limit."""
+    sim = ManipulationSim(TASKS["can"])
+    sim.reset(0)
+    phases = SCRIPTS["can"](sim, np.random.default_rng(0))
+    demo = run_script(sim, phases)
+    assert demo.success
+    lengths = np.diff([0, *demo.attrs["phase_ends"]])
+    for phase, length in zip(phases, lengths):
+        if phase.steps is None:
+            assert 0 < length < phase.limit, phase.name
 
 
 def test_perturbations_change_the_outcome_as_expected(lift):

@@ -13,19 +13,24 @@ from typing import Callable
 
 import numpy as np
 
-from modeground.envs.manipulation.control import CLOSED, OPEN, pose_action, quat_to_matrix, top_down
+from modeground.envs.manipulation.control import CLOSED, OPEN, pose_action, quat_to_matrix, rotation_vector, top_down
 from modeground.envs.manipulation.episode import Episode, EpisodeRecorder
 from modeground.envs.manipulation.sim import ManipulationSim
 
 GRIPPER_STEPS = 12  # the gripper command moves 0.2 per step: about 10 steps to open or close
+# A move has arrived when it is within tolerance, or when it stops getting closer: the OSC
+# controller settles a centimetre or two short under a held object's weight or a contact,
+# and pushing on would only make the demonstration hover there.
+STALL_STEPS = 5
+STALL_PROGRESS = (0.001, 0.01)  # metres and radians gained over the last STALL_STEPS steps
 
 
 @dataclass
 class Phase:
     """``target(poses) -> (pos (3,), rot (3, 3))``, where ``poses`` are the current raw poses
-    plus ``start``, those when the phase began; done within ``tolerance`` metres, after
-    ``steps`` steps when given, and in any case after ``limit`` steps (a blocked move
-    must not stall the demonstration)."""
+    plus ``start``, those when the phase began; done within ``tolerance`` metres or once
+    the end effector stops closing in (see STALL_STEPS), after ``steps`` steps when given,
+    and in any case after ``limit`` steps."""
 
     name: str
     target: Callable[[dict], tuple[np.ndarray, np.ndarray]]
@@ -139,19 +144,27 @@ def run_script(sim: ManipulationSim, phases: list[Phase], max_steps: int = 600, 
     steps = 0
     phase_ends: list[int] = []
     for phase in phases:
-        in_phase = 0
         start = sim.raw_poses()
-        while steps < max_steps and in_phase < (phase.steps or phase.limit):
+        errors: list[tuple[float, float]] = []  # (metres, radians) from the target pose
+        while steps < max_steps and len(errors) < (phase.steps or phase.limit):
             poses = {**sim.raw_poses(), "start": start}
             pos, rot = phase.target(poses)
-            if phase.steps is None and np.linalg.norm(pos - poses["eef_pos"]) < phase.tolerance:
+            eef_rot = quat_to_matrix(poses["eef_quat"])
+            errors.append((float(np.linalg.norm(pos - poses["eef_pos"])),
+                           float(np.linalg.norm(rotation_vector(rot @ eef_rot.T)))))
+            if phase.steps is None and (errors[-1][0] < phase.tolerance or _stalled(errors)):
                 break
-            recorder.step(pose_action(poses["eef_pos"], quat_to_matrix(poses["eef_quat"]), pos, rot,
-                                      phase.gripper, phase.speed))
+            recorder.step(pose_action(poses["eef_pos"], eef_rot, pos, rot, phase.gripper, phase.speed))
             steps += 1
-            in_phase += 1
         phase_ends.append(steps)
     return recorder.finish(phase_ends=phase_ends, **attrs)
+
+
+def _stalled(errors: list[tuple[float, float]]) -> bool:
+    if len(errors) <= STALL_STEPS:
+        return False
+    gained = np.subtract(errors[-1 - STALL_STEPS], errors[-1])
+    return bool((gained < STALL_PROGRESS).all())
 
 
 def scripted_demo(sim: ManipulationSim, seed: int, max_steps: int = 600) -> Episode:
