@@ -6,12 +6,14 @@ import numpy as np
 import pytest
 
 from modeground.envs.polygon import PolygonTask
+from modeground.envs.polygon_demos import scripted_demos
 from modeground.envs.polygon_env import PolygonNavEnv
 from modeground.envs.polygon_rollout import EpisodeDraws, NavBatch, PerturbationConfig, clip_actions
 from modeground.grounding.train import TrainConfig, train_classifier
 from modeground.policies.evaluate import METHODS, PolicyEvalConfig, make_policy, run_episodes
 from modeground.policies.mode_bc import pseudo_attractors
 from modeground.policies.monitor import track_modes
+from modeground.policies.planner import PlanningPolicy
 from modeground.policies.rollout import rollout
 
 
@@ -144,11 +146,12 @@ def test_failure_explanation_names_the_transition(square_task):
 
 def test_mode_tracking_trusts_the_plan_over_the_classifier():
     feasibility = np.array([[0, 0, -1], [0, 0, 0], [0, 0, 0]])
-    believed = np.array([0, 0, 1, 0, 1])
-    predicted = np.array([1, 2, 2, 2, 0])
-    pushed = np.array([False, False, False, True, False])
-    # 0->1 allowed; 0->2 forbidden: stay; 1->2 allowed; pushed into a forbidden jump: start over; 1->0 allowed
-    np.testing.assert_array_equal(track_modes(believed, predicted, pushed, feasibility), [1, 0, 2, 0, 0])
+    believed = np.array([0, 0, 1, 0, 1, 1])
+    predicted = np.array([1, 2, 2, 2, 0, 2])
+    pushed = np.array([False, False, False, True, False, True])
+    # 0->1 allowed; 0->2 forbidden: stay; 1->2 allowed; pushed: start over, whatever the
+    # classifier says (last: a push into what it calls mode 2); 1->0 allowed
+    np.testing.assert_array_equal(track_modes(believed, predicted, pushed, feasibility), [1, 0, 2, 0, 0, 0])
 
 
 def test_pseudo_attractors_by_hand():
@@ -156,3 +159,26 @@ def test_pseudo_attractors_by_hand():
     modes = np.array([[0, 1, 1, 2], [0, 0, 1, 2]])
     attractors = pseudo_attractors(demos, modes, 3)
     np.testing.assert_allclose(attractors, [[2, 1], [3.5, 1], [3.5, 1]])  # entries into 1 and 2; final states
+
+
+class TrueModes:
+    """A classifier that is never wrong: the task's own mode lookup."""
+
+    def __init__(self, task: PolygonTask):
+        self.task = task
+
+    def predict(self, states):
+        return self.task.true_modes(np.asarray(states))
+
+
+def test_planner_leaves_a_forbidden_mode_the_shortest_way(square_task):
+    """Thrown into polygon 2 just below its top edge, the planner (back in the plan's first
+    mode) steps straight up out of it instead of heading for its tree through the polygon."""
+    demos = scripted_demos(square_task, 4, seed=0).states
+    policy = PlanningPolicy(TrueModes(square_task), square_task.spec().feasibility_matrix(), demos,
+                            square_task.bounds, [0])
+    start = np.array([[3.0, 1.9]], dtype=np.float32)
+    policy.reset(np.zeros(1, dtype=np.int64), start)
+    assert policy.target[0] == -1  # not joined to the tree from inside the forbidden mode
+    action = policy.act(np.arange(1), start)
+    np.testing.assert_allclose(action[0], [0.0, 0.1], atol=0.02)

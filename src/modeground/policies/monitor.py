@@ -49,9 +49,11 @@ class Failure:
 
 def track_modes(believed: np.ndarray, predicted: np.ndarray, pushed: np.ndarray, feasibility: np.ndarray) -> np.ndarray:
     """The mode each episode is in now, from ``believed: (E,)`` and the classifier's
-    ``predicted: (E,)``: the prediction where the plan allows the move (``feasibility == 0``).
-    A move the plan forbids is taken for a misplaced boundary (``believed`` stays), unless an
-    external push moved the agent (``pushed: (E,) bool``): then the agent has lost track and
-    starts the plan over from its first mode, the safe reading of any state."""
-    feasible = feasibility[believed, predicted] == 0
-    return np.where(feasible, predicted, np.where(pushed, 0, believed))
+    ``predicted: (E,)``: the prediction where the plan allows the move (``feasibility == 0``);
+    a move the plan forbids is taken for a misplaced boundary (``believed`` stays). After an
+    external push (``pushed: (E,) bool``) the agent may be anywhere, and the classifier's
+    boundaries are least reliable away from the demonstrations: the plan starts over from
+    its first mode, the one reading of a state under which the policy never heads into a
+    mode it may not enter."""
+    trusted = feasibility[believed, predicted] == 0
+    return np.where(pushed, 0, np.where(trusted, predicted, believed))

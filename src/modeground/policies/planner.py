@@ -7,7 +7,7 @@ the boundary with mode 1): the classifier's boundaries are off by a few tenths w
 label pins them. The tree is grown once per training seed from the attractor outward
 over the whole state space, so every start, and every state a perturbation throws the
 agent to, is joined to it by one checked segment and then follows parent links to the
-root. In a later mode k, a potential field pulls toward the attractor of mode k while
+root; a state inside a forbidden mode first leaves it the shortest way. In a later mode k, a potential field pulls toward the attractor of mode k while
 every step must land in a state predicted as mode k or a feasible next mode (otherwise
 the step turns until it does).
 
@@ -35,7 +35,7 @@ class PlannerConfig:
     nodes: int = 2000  # RRT size
     step: float = 0.5  # RRT extension length
     check: float = 0.05  # spacing of the checked points along an edge
-    clearance: float = 0.6  # distance kept from modes that may not be entered, away from the root
+    clearance: float = 0.9  # distance kept from modes that may not be entered, away from the root
     clearance_slope: float = 0.5  # near the root (the entry into mode 1) the kept distance shrinks
     resolution: float = 0.05  # grid of the clearance map
     candidates: int = 16  # tree nodes tried when joining a state to the tree
@@ -145,6 +145,9 @@ class PlanningPolicy:
             b = len(near)
             ok = self.region.segments_allowed(np.repeat(states[rows], c, axis=0), ends.reshape(-1, 2),
                                               relax_at_start=True).reshape(b, c)
+            # from inside a forbidden mode the way out is the shortest one (``escape``), not
+            # a segment toward the tree, which may cross the mode's true extent
+            ok &= self.region.map(states[rows])[:, None] >= 0
             score = np.where(ok, np.take_along_axis(dist, near, 1) + self.costs[trees[rows, None], near], np.inf)
             best = np.argmin(score, axis=1)
             self.target[index[rows]] = np.where(np.isfinite(score[np.arange(b), best]), near[np.arange(b), best], -1)
