@@ -161,16 +161,6 @@ def test_pseudo_attractors_by_hand():
     np.testing.assert_allclose(attractors, [[2, 1], [3.5, 1], [3.5, 1]])  # entries into 1 and 2; final states
 
 
-class TrueModes:
-    """A classifier that is never wrong: the task's own mode lookup."""
-
-    def __init__(self, task: PolygonTask):
-        self.task = task
-
-    def predict(self, states):
-        return self.task.true_modes(np.asarray(states))
-
-
 def test_planner_leaves_a_forbidden_mode_the_shortest_way(square_task):
     """Thrown into polygon 2 just below its top edge, the planner (back in the plan's first
     mode) steps straight up out of it instead of heading for its tree through the polygon."""
