@@ -7,9 +7,10 @@ the boundary with mode 1): the classifier's boundaries are off by a few tenths w
 label pins them. The tree is grown once per training seed from the attractor outward
 over the whole state space, so every start, and every state a perturbation throws the
 agent to, is joined to it by one checked segment and then follows parent links to the
-root; a state inside a forbidden mode first leaves it the shortest way. In a later mode k, a potential field pulls toward the attractor of mode k while
-every step must land in a state predicted as mode k or a feasible next mode (otherwise
-the step turns until it does).
+root; a state inside a forbidden mode first leaves it the shortest way. In a later mode
+k, a potential field pulls toward the attractor of mode k while every step must land in
+a state predicted as mode k or a feasible next mode (otherwise the step turns until it
+does).
 
 The current mode is the classifier's prediction filtered by the plan
 (:func:`~modeground.policies.monitor.track_modes`). When it changes unexpectedly (the
