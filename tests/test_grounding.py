@@ -112,3 +112,17 @@ def test_resume_with_other_settings_is_refused(small_problem, tmp_path):
     Trainer(data, task.spec().feasibility_matrix(), config, workdir=tmp_path).run()
     with pytest.raises(InputError, match="other settings"):
         Trainer(data, task.spec().feasibility_matrix(), replace(config, lr=0.5), workdir=tmp_path).run(resume=True)
+
+
+@pytest.mark.parametrize("race_by, kept", [("labels", 1), ("loss", 2)])
+def test_race_keeps_the_hypothesis_its_rule_names(small_problem, race_by, kept):
+    """Head 1 predicts the most labels right; head 2 has the lowest total loss."""
+    task, _, data = small_problem
+    trainer = Trainer(data, task.spec().feasibility_matrix(), TrainConfig(hypotheses=3, race_by=race_by))
+    trainer.full_losses = lambda: {"total": np.array([0.5, 0.4, 0.1])}
+    trainer.label_accuracy = lambda: np.array([0.95, 0.99, 0.97])
+    x = torch.randn(5, 2)
+    expected = trainer.model(x)[kept]
+    trainer._keep_best()
+    assert trainer.kept_head == kept and trainer.history[-1]["kept"] == kept
+    assert torch.allclose(trainer.model(x)[0], expected)

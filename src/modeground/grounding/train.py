@@ -9,7 +9,8 @@ What the paper leaves open, chosen by measurement (README, "Training"):
   over ``anneal_epochs``.
 - *Race.*  ``hypotheses`` independent MLPs train together for ``race_epochs``; the one
   whose hard mode sequences best predict the training success labels is kept (lowest
-  loss on ties) — training signals only, never the ground truth — and trains alone
+  loss on ties; or, with ``race_by="loss"``, the one with the lowest training loss) —
+  training signals only, never the ground truth — and trains alone
   (its Adam moments carried over) with a cosine learning-rate decay to ``epochs``.
 - *Initial-mode prior* (``weights.initial_mode_prior``): see ``losses.initial_mode_prior``;
   evaluated on points drawn uniformly from the box the training states span.
@@ -27,7 +28,7 @@ import math
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Literal
 
 import numpy as np
 import torch
@@ -58,6 +59,7 @@ class TrainConfig:
     prior_points: int = 1000
     prior_on_states: bool = False  # the prior's points: training states instead of the box they span
     failures_keep_final: bool = True  # see losses.total_loss
+    race_by: Literal["labels", "loss"] = "labels"  # what keeps a hypothesis; see Trainer._keep_best
     checkpoint_every: int = 25
     seed: int = 0
 
@@ -218,10 +220,14 @@ class Trainer:
         return correct / len(labels)
 
     def _keep_best(self) -> None:
-        """Keeps the hypothesis that best predicts the training labels (lowest loss on ties)."""
+        """Keeps the hypothesis that best predicts the training labels, lowest loss on ties
+        (``race_by="labels"``), or the one with the lowest total training loss
+        (``"loss"``): with a few hundred trajectories the label accuracies differ by one or
+        two trajectories, while the dynamics loss in the total tells groundings apart."""
         losses = self.full_losses()
         accuracy = self.label_accuracy()
-        best = int(np.lexsort((losses["total"], -accuracy))[0])
+        keys = (losses["total"], -accuracy) if self.config.race_by == "labels" else (losses["total"],)
+        best = int(np.lexsort(keys)[0])
         self.history.append({"epoch": self.epoch, "race_losses": losses["total"].tolist(),
                              "race_label_accuracy": accuracy.tolist(), "kept": best})
         state = self.optimizer.state_dict()["state"]
