@@ -63,6 +63,10 @@ class TrainConfig:
     checkpoint_every: int = 25
     seed: int = 0
 
+    def __post_init__(self) -> None:
+        if self.race_by not in ("labels", "loss"):
+            raise ValueError(f"race_by must be 'labels' or 'loss', not {self.race_by!r}")
+
 
 def pick_device() -> torch.device:
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
