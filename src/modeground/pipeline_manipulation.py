@@ -25,7 +25,7 @@ from modeground.envs.manipulation.sim import ManipulationSim
 from modeground.envs.manipulation.tasks import ManipulationTask, get_task
 from modeground.errors import InputError
 from modeground.evaluate import mode_accuracy
-from modeground.grounding.ablations import MANIPULATION_ABLATIONS
+from modeground.grounding.ablations import MANIPULATION_ABLATIONS, ablate
 from modeground.grounding.losses import LossWeights
 from modeground.grounding.train import TrainConfig
 from modeground.io import write_json_atomic
@@ -165,8 +165,8 @@ def _grounding_table(spec, data, demo_set, truth: np.ndarray, config: Manipulati
         tick = (lambda e, s, label=label: progress(label, e, config.train.epochs)) if progress else None
         model, summary = fit_grounding(spec, data, config.train, out / ("model" if name is None else f"ablations/{name}"),
                                        ablation=name, resume=True, progress=tick)
-        states = demo_set if name == "no_feature_selection" else demo_set.select_features(spec.features)
-        predictions[label] = model.predict(states.states)
+        features = ablate(name, spec, demo_set, config.train)[0].features  # the features this model was fit on
+        predictions[label] = model.predict(demo_set.select_features(features).states)
         accuracy = mode_accuracy(predictions[label], truth, demo_set.lengths)
         if name is None:
             results.update(mode_accuracy=accuracy, train_seconds=summary["train_seconds"],

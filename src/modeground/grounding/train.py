@@ -235,16 +235,20 @@ class Trainer:
         self.history.append({"epoch": self.epoch, "race_losses": losses["total"].tolist(),
                              "race_label_accuracy": accuracy.tolist(), "kept": best})
         state = self.optimizer.state_dict()["state"]
-        self.model = self.model.keep_head(best).to(self.device)
-        if self.dynamics is not None:
-            self.dynamics = self.dynamics.keep_head(best).to(self.device)
-        self.optimizer = torch.optim.Adam(self._parameters(), lr=self.config.lr)
+        self._narrow_to(best)
         self.optimizer.load_state_dict({
             "state": {i: {k: (v[best:best + 1].clone() if v.dim() > 0 else v.clone()) for k, v in s.items()}
                       for i, s in state.items()},
             "param_groups": self.optimizer.state_dict()["param_groups"],
         })
         self.kept_head = best
+
+    def _narrow_to(self, head: int) -> None:
+        """Keeps hypothesis ``head`` of the classifier and of psi, with a fresh optimizer over them."""
+        self.model = self.model.keep_head(head).to(self.device)
+        if self.dynamics is not None:
+            self.dynamics = self.dynamics.keep_head(head).to(self.device)
+        self.optimizer = torch.optim.Adam(self._parameters(), lr=self.config.lr)
 
     # --- resumable state (safetensors + JSON, no pickles) ------------------------------
 
@@ -269,10 +273,7 @@ class Trainer:
                              "rerun without --resume or with the same settings", str(self.workdir))
         tensors = load_file(str(self.workdir / "train_state.safetensors"))
         if meta["kept_head"] is not None:
-            self.model = self.model.keep_head(0).to(self.device)
-            if self.dynamics is not None:
-                self.dynamics = self.dynamics.keep_head(0).to(self.device)
-            self.optimizer = torch.optim.Adam(self._parameters(), lr=self.config.lr)
+            self._narrow_to(0)  # the saved weights are the kept head's alone
         self.model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
         if self.dynamics is not None:
             self.dynamics.load_state_dict({k[4:]: v for k, v in tensors.items() if k.startswith("dyn.")})
