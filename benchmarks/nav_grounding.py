@@ -4,6 +4,7 @@ paper authors' released tasks.  Run on demand, not as a test:
     python benchmarks/nav_grounding.py generated --modes 3 4 5 --seeds 0 1 2 3 4 --out bench/generated.json
     python benchmarks/nav_grounding.py reference --out bench/reference.json
     python benchmarks/nav_grounding.py augment
+    python benchmarks/nav_grounding.py train-speed   # distinct-state batches against plain ones
     python benchmarks/nav_grounding.py table      # the README's tables
 
 Each row is measured in this process; results are written atomically after every row,
@@ -91,6 +92,40 @@ def augment_speed(args) -> None:
                   f"(raw success {report.raw_success_fraction:.2f})")
 
 
+def train_speed(args) -> None:
+    """Seconds per training step of the race (8 hypotheses) and after it (1), with the
+    classifier run once per distinct state of a batch (the trainer) against once per
+    step (plain), in this process on the same batches."""
+    import torch
+
+    from modeground.grounding.losses import total_loss
+    from modeground.grounding.train import TrainConfig, Trainer
+
+    task = generate_task(5, 0)
+    data, _ = augment(scripted_demos(task, 6, seed=0), task.success, task.bounds, 500, 500, seed=0)
+    states = torch.from_numpy(data.states)
+    for heads in (8, 1):
+        trainer = Trainer(data, task.spec().feasibility_matrix(), TrainConfig(hypotheses=heads))
+        batch = trainer.data
+        ways = {"distinct": lambda index: batch.logits(trainer.model, index),
+                "plain": lambda index: trainer.model(states[index])}
+        seconds = {}
+        for name, logits in ways.items():
+            times = []
+            for step in range(60):
+                index = torch.randperm(len(batch), generator=torch.Generator().manual_seed(step))[:100]
+                started = time.perf_counter()
+                loss = total_loss(logits(index), trainer.feasibility, batch.mask[index], batch.success[index],
+                                  batch.lengths[index], trainer.config.weights)["total"].sum()
+                trainer.optimizer.zero_grad()
+                loss.backward()
+                trainer.optimizer.step()
+                times.append(time.perf_counter() - started)
+            seconds[name] = statistics.median(times[10:])
+        print(f"{heads} hypotheses: distinct {seconds['distinct'] * 1000:.1f} ms, plain {seconds['plain'] * 1000:.1f} ms "
+              f"per step of 100 trajectories: {seconds['plain'] / seconds['distinct']:.2f}x")
+
+
 def table(args) -> None:
     """The README's tables, in Markdown, from the files the other commands wrote."""
     print("| task | overlap | mIoU | train s |\n|---|---|---|---|")
@@ -117,11 +152,13 @@ def main() -> None:
     r = sub.add_parser("reference")
     r.add_argument("--out", type=Path, default=Path("bench/reference.json"))
     sub.add_parser("augment")
+    sub.add_parser("train-speed")
     t = sub.add_parser("table")
     t.add_argument("--reference", type=Path, default=Path("bench/reference.json"))
     t.add_argument("--generated", type=Path, default=Path("bench/generated.json"))
     args = parser.parse_args()
-    {"generated": generated, "reference": reference, "augment": augment_speed, "table": table}[args.what](args)
+    {"generated": generated, "reference": reference, "augment": augment_speed, "train-speed": train_speed,
+     "table": table}[args.what](args)
 
 
 if __name__ == "__main__":

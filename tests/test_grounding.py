@@ -126,3 +126,14 @@ def test_race_keeps_the_hypothesis_its_rule_names(small_problem, race_by, kept):
     trainer._keep_best()
     assert trainer.kept_head == kept and trainer.history[-1]["kept"] == kept
     assert torch.allclose(trainer.model(x)[0], expected)
+
+
+def test_batches_evaluate_each_distinct_state_once_and_match_the_full_forward(small_problem):
+    """Replays repeat their demo outside the detour: the trainer keeps one row per distinct
+    state, and gathering the classifier's outputs back gives the plain forward pass."""
+    task, _, data = small_problem
+    trainer = Trainer(data, task.spec().feasibility_matrix(), TrainConfig(hypotheses=2))
+    batch = torch.tensor([3, 0, 17, 5])
+    assert len(trainer.data.distinct) < 0.6 * data.states.shape[0] * data.states.shape[1]
+    expected = trainer.model(torch.from_numpy(data.states)[batch])
+    assert torch.allclose(trainer.data.logits(trainer.model, batch), expected, atol=1e-5)

@@ -74,9 +74,15 @@ def pick_device() -> torch.device:
 
 @dataclass
 class _Batchable:
-    """The trajectory set as tensors on the training device."""
+    """The trajectory set as tensors on the training device.
 
-    states: torch.Tensor   # (N, T, D) float32
+    Replays repeat their demonstration outside the perturbed span (and padding repeats
+    last rows), so a batch holds few distinct states (2D nav: ~30%); the classifier runs
+    on the distinct ones and its outputs are gathered back, which cuts the forward and
+    backward passes by that factor and changes nothing else."""
+
+    distinct: torch.Tensor  # (U, D) float32, the distinct states
+    where: torch.Tensor    # (N, T) int64, each step's row in ``distinct``
     mask: torch.Tensor     # (N, T) bool
     success: torch.Tensor  # (N,) bool
     lengths: torch.Tensor  # (N,) int64
@@ -89,8 +95,18 @@ class _Batchable:
             raw = data.states[:, 1:] - data.states[:, :-1]
             scale = raw[data.mask[:, 1:]].std(0).clip(1e-6)
             deltas = torch.from_numpy((raw / scale).astype(np.float32)).to(device)
-        return cls(torch.from_numpy(data.states).to(device), torch.from_numpy(data.mask).to(device),
-                   torch.from_numpy(data.success).to(device), torch.from_numpy(data.lengths).to(device), deltas)
+        distinct, where = np.unique(data.states.reshape(-1, data.states.shape[2]), axis=0, return_inverse=True)
+        return cls(torch.from_numpy(distinct).to(device), torch.from_numpy(where.reshape(data.states.shape[:2])).to(device),
+                   torch.from_numpy(data.mask).to(device), torch.from_numpy(data.success).to(device),
+                   torch.from_numpy(data.lengths).to(device), deltas)
+
+    def __len__(self) -> int:
+        return len(self.where)
+
+    def logits(self, model: ModeClassifier, index=slice(None)) -> torch.Tensor:
+        """``(H, B, T, K)`` for the trajectories ``index``, each distinct state evaluated once."""
+        rows, back = torch.unique(self.where[index], return_inverse=True)
+        return model(self.distinct[rows])[:, back]
 
     def losses(self, model: ModeClassifier, feasibility, weights, index=slice(None),
                dynamics: DynamicsModel | None = None, failures_keep_final: bool = True) -> dict[str, torch.Tensor]:
@@ -98,7 +114,7 @@ class _Batchable:
         if dynamics is not None:
             deltas = self.deltas[index]
             pair = (deltas, dynamics(deltas[:, :-1]))
-        return total_loss(model(self.states[index]), feasibility, self.mask[index], self.success[index],
+        return total_loss(self.logits(model, index), feasibility, self.mask[index], self.success[index],
                           self.lengths[index], weights, pair, failures_keep_final)
 
 
@@ -171,7 +187,7 @@ class Trainer:
         return self.model
 
     def _train_epoch(self) -> dict:
-        n = len(self.data.states)
+        n = len(self.data)
         order = torch.randperm(n, generator=self.generator).to(self.device)
         steps = math.ceil(n / self.config.batch_size)
         total = 0.0
@@ -200,10 +216,11 @@ class Trainer:
     def full_losses(self) -> dict[str, np.ndarray]:
         """Every loss term on the whole training set, per hypothesis."""
         out: dict[str, list] = {}
-        for start in range(0, len(self.data.states), 1000):
+        n = len(self.data)
+        for start in range(0, n, 1000):
             terms = self.data.losses(self.model, self.feasibility, self.config.weights, slice(start, start + 1000),
                                      self.dynamics, self.config.failures_keep_final)
-            share = len(self.data.states[start:start + 1000]) / len(self.data.states)
+            share = (min(start + 1000, n) - start) / n
             for key, value in terms.items():
                 out.setdefault(key, []).append(value.cpu().numpy() * share)
         return {k: np.sum(v, axis=0) for k, v in out.items()}
@@ -216,8 +233,8 @@ class Trainer:
         lengths = self.data.lengths.cpu().numpy()
         labels = self.data.success.cpu().numpy()
         correct = np.zeros(self.model.config.heads)
-        for start in range(0, len(self.data.states), 1000):
-            modes = self.model(self.data.states[start:start + 1000]).argmax(-1).cpu().numpy()
+        for start in range(0, len(self.data), 1000):
+            modes = self.data.logits(self.model, slice(start, start + 1000)).argmax(-1).cpu().numpy()
             for h in range(len(correct)):
                 hit = predicted_success(modes[h], feasibility, lengths[start:start + 1000]) == labels[start:start + 1000]
                 correct[h] += hit.sum()
