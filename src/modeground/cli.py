@@ -104,7 +104,7 @@ def augment(task: Path = typer.Option(..., help="task file"), demos: Path = type
 
 
 def _train_config(seed: int, epochs: Optional[int], hypotheses: Optional[int], base=None):
-    """``base`` (default: the nav defaults, ``TrainConfig()``) with the command's overrides."""
+    """``base`` (default: ``TrainConfig()``, what ``modeground train`` uses) with the command's overrides."""
     from dataclasses import replace
 
     from modeground.grounding.train import TrainConfig
@@ -233,7 +233,7 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
     """The whole 2D loop: task, demos, perturbations, training, evaluation, plots."""
     from modeground.envs.polygon_generator import generate_task
     from modeground.llm.planner import LLMConfig
-    from modeground.pipeline import NavRunConfig
+    from modeground.pipeline import NavRunConfig, nav_train_config
     from modeground.policies.evaluate import PolicyEvalConfig
     from modeground.pipeline import run_nav as run
 
@@ -246,7 +246,7 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
         if episodes < 1 or policy_seeds < 1:
             raise InputError("options '--episodes' and '--policy-seeds' must be at least 1")
         config = NavRunConfig(modes=nav.num_modes, seed=seed, ablations=ablations,
-                              train=_train_config(seed, epochs, hypotheses),
+                              train=_train_config(seed, epochs, hypotheses, nav_train_config()),
                               llm=LLMConfig(backend=backend, model=model, base_url=base_url),
                               policies=policies, policy=PolicyEvalConfig(episodes=episodes, seeds=policy_seeds))
         with _progress("", config.train.epochs) as update:

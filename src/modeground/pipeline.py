@@ -87,6 +87,13 @@ def evaluate_grounding(task: PolygonTask, model: Segmenter, spec: TaskSpec,
     return result
 
 
+def nav_train_config() -> TrainConfig:
+    """The training defaults of ``run nav``, for its 4000 replays (README, "Measured"):
+    ``TrainConfig``'s 6000 updates (there for 1000 trajectories) in 150 epochs, the
+    success-weight ramp over the same updates and a race of 400 updates (it was 400)."""
+    return TrainConfig(epochs=150, race_epochs=10, anneal_epochs=20, warmup_epochs=5)
+
+
 @dataclass(frozen=True)
 class NavRunConfig:
     """Everything ``modeground run nav`` needs to rerun a result (written as config.json)."""
@@ -94,11 +101,11 @@ class NavRunConfig:
     modes: int = 5
     seed: int = 0
     demos: int = 6
-    n_success: int = 500
-    n_fail: int = 500
+    n_success: int = 2000
+    n_fail: int = 2000
     n_test: int = 500
     perturbation: str = "detour"
-    train: TrainConfig = field(default_factory=TrainConfig)
+    train: TrainConfig = field(default_factory=nav_train_config)
     llm: LLMConfig = field(default_factory=LLMConfig)
     ablations: bool = False
     policies: bool = False
