@@ -137,3 +137,18 @@ def test_batches_evaluate_each_distinct_state_once_and_match_the_full_forward(sm
     assert len(trainer.data.distinct) < 0.6 * data.states.shape[0] * data.states.shape[1]
     expected = trainer.model(torch.from_numpy(data.states)[batch])
     assert torch.allclose(trainer.data.logits(trainer.model, batch), expected, atol=1e-5)
+
+
+def test_training_is_reproducible():
+    """The same seed gives the same weights, bit for bit (the gather of distinct states
+    back to their steps must not accumulate its gradient in a thread-dependent order)."""
+    from modeground.envs.polygon_demos import scripted_demos
+    from modeground.envs.polygon_generator import generate_task
+    from modeground.perturb import augment
+
+    task = generate_task(4, 0)
+    data, _ = augment(scripted_demos(task, 6, seed=0), task.success, task.bounds, 300, 300, seed=0)
+    config = TrainConfig(hypotheses=4, race_epochs=3, epochs=6)
+    weights = [torch.cat([w.flatten() for w in Trainer(data, task.spec().feasibility_matrix(), config).run().weights])
+               for _ in range(2)]
+    assert torch.equal(weights[0], weights[1])

@@ -106,7 +106,10 @@ class _Batchable:
     def logits(self, model: ModeClassifier, index=slice(None)) -> torch.Tensor:
         """``(H, B, T, K)`` for the trajectories ``index``, each distinct state evaluated once."""
         rows, back = torch.unique(self.where[index], return_inverse=True)
-        return model(self.distinct[rows])[:, back]
+        out = model(self.distinct[rows])
+        # index_select, not out[:, back]: the latter's backward accumulates in a
+        # thread-dependent order on a CPU, and runs of the same seed would drift apart
+        return out.index_select(1, back.flatten()).reshape(out.shape[0], *back.shape, out.shape[-1])
 
     def losses(self, model: ModeClassifier, feasibility, weights, index=slice(None),
                dynamics: DynamicsModel | None = None, failures_keep_final: bool = True) -> dict[str, torch.Tensor]:
