@@ -88,9 +88,9 @@ def evaluate_grounding(task: PolygonTask, model: Segmenter, spec: TaskSpec,
 
 
 def nav_train_config() -> TrainConfig:
-    """The training defaults of ``run nav``, for its 4000 replays (README, "Measured"):
-    ``TrainConfig``'s 6000 updates (there for 1000 trajectories) in 150 epochs, the
-    success-weight ramp over the same updates and a race of 400 updates (it was 400)."""
+    """The training defaults of ``run nav``, for its 4000 replays (README, "Training, as
+    measured"): ``TrainConfig``'s 6000 updates (set for 1000 trajectories) in 150 epochs
+    of 40 batches, its race of 400 updates, and the success-weight ramp over 800."""
     return TrainConfig(epochs=150, race_epochs=10, anneal_epochs=20, warmup_epochs=5)
 
 
