@@ -43,7 +43,8 @@ def test_end_to_end_small(tmp_path):
 
 def test_run_nav_writes_results_and_plots(tmp_path):
     out = tmp_path / "run"
-    result = run("run", "nav", "--modes", 3, "--seed", 2, "--epochs", 6, "--hypotheses", 2, "--ablations",
+    result = run("run", "nav", "--modes", 3, "--seed", 2, "--n-success", 300, "--n-fail", 300, "--epochs", 6,
+                 "--hypotheses", 2, "--ablations",
                  "--policies", "--episodes", 10, "--policy-seeds", 2, "--out", out)
     assert result.exit_code == 0, result.output
     results = json.loads((out / "results.json").read_text())
@@ -59,6 +60,7 @@ def test_run_nav_writes_results_and_plots(tmp_path):
         assert (out / plot).stat().st_size > 1000
     config = json.loads((out / "config.json").read_text())
     assert config["seed"] == 2 and config["llm"]["backend"] == "recorded"
+    assert config["n_success"] == config["n_fail"] == 300
     assert "<plan>" in (out / "plan_reply.txt").read_text()
     assert json.loads((out / "spec.json").read_text())["modes"][1]["name"] == "move_inside_polygon_1"
 
@@ -143,7 +145,8 @@ def test_plan_rejects_bad_options_and_writes_nothing(tmp_path):
 
 def test_rollout_command(tmp_path):
     out = tmp_path / "run"
-    assert run("run", "nav", "--modes", 3, "--seed", 1, "--epochs", 30, "--hypotheses", 2, "--out", out).exit_code == 0
+    assert run("run", "nav", "--modes", 3, "--seed", 1, "--n-success", 500, "--n-fail", 500, "--epochs", 30,
+               "--hypotheses", 2, "--out", out).exit_code == 0
     args = ["rollout", "--task", out / "task.json", "--model", out / "model", "--episodes", 6, "--perturb"]
     result = run(*args, "--plot", tmp_path / "episode.png", "--video", tmp_path / "episode.gif",
                  "--out", tmp_path / "rollout.json")

@@ -224,6 +224,8 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
             policies: bool = typer.Option(False, help="also evaluate BC, GLiDE+BC and GLiDE+Planning (Table 1)"),
             episodes: int = typer.Option(1000, help="episodes per policy, setting and training seed"),
             policy_seeds: int = typer.Option(10, help="training seeds of the policies"),
+            n_success: int = typer.Option(2000, help="successful training replays"),
+            n_fail: int = typer.Option(2000, help="failing training replays"),
             epochs: Optional[int] = typer.Option(None), hypotheses: Optional[int] = typer.Option(None),
             backend: str = typer.Option("recorded", help="who writes the plan: " + _BACKEND_HELP),
             model: Optional[str] = typer.Option(None, help=_MODEL_HELP),
@@ -245,7 +247,9 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
         nav = _load_task(task) if task else generate_task(modes, seed)
         if episodes < 1 or policy_seeds < 1:
             raise InputError("options '--episodes' and '--policy-seeds' must be at least 1")
-        config = NavRunConfig(modes=nav.num_modes, seed=seed, ablations=ablations,
+        if n_success < 1 or n_fail < 1:
+            raise InputError("options '--n-success' and '--n-fail' must be at least 1")
+        config = NavRunConfig(modes=nav.num_modes, seed=seed, ablations=ablations, n_success=n_success, n_fail=n_fail,
                               train=_train_config(seed, epochs, hypotheses, nav_train_config()),
                               llm=LLMConfig(backend=backend, model=model, base_url=base_url),
                               policies=policies, policy=PolicyEvalConfig(episodes=episodes, seeds=policy_seeds))
