@@ -79,7 +79,8 @@ class _Batchable:
     Replays repeat their demonstration outside the perturbed span (and padding repeats
     last rows), so a batch holds few distinct states (2D nav: ~30%); the classifier runs
     on the distinct ones and its outputs are gathered back, which cuts the forward and
-    backward passes by that factor and changes nothing else."""
+    backward passes by that factor. The losses are the same up to float rounding (matmuls
+    over fewer rows sum in another order), which is enough to move a trained result."""
 
     distinct: torch.Tensor  # (U, D) float32, the distinct states
     where: torch.Tensor    # (N, T) int64, each step's row in ``distinct``
