@@ -107,15 +107,15 @@ def train_speed(args) -> None:
     for heads in (8, 1):
         trainer = Trainer(data, task.spec().feasibility_matrix(), TrainConfig(hypotheses=heads))
         batch = trainer.data
-        ways = {"distinct": lambda index: batch.logits(trainer.model, index),
-                "plain": lambda index: trainer.model(states[index])}
+        ways = {"distinct": lambda index: batch.log_beliefs(trainer.model, index),
+                "plain": lambda index: torch.log_softmax(trainer.model(states[index]), -1)}
         seconds = {}
-        for name, logits in ways.items():
+        for name, log_beliefs in ways.items():
             times = []
             for step in range(60):
                 index = torch.randperm(len(batch), generator=torch.Generator().manual_seed(step))[:100]
                 started = time.perf_counter()
-                loss = total_loss(logits(index), trainer.feasibility, batch.mask[index], batch.success[index],
+                loss = total_loss(log_beliefs(index), trainer.feasibility, batch.mask[index], batch.success[index],
                                   batch.lengths[index], trainer.config.weights)["total"].sum()
                 trainer.optimizer.zero_grad()
                 loss.backward()

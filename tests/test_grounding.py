@@ -135,8 +135,8 @@ def test_batches_evaluate_each_distinct_state_once_and_match_the_full_forward(sm
     trainer = Trainer(data, task.spec().feasibility_matrix(), TrainConfig(hypotheses=2))
     batch = torch.tensor([3, 0, 17, 5])
     assert len(trainer.data.distinct) < 0.6 * data.states.shape[0] * data.states.shape[1]
-    expected = trainer.model(torch.from_numpy(data.states)[batch])
-    assert torch.allclose(trainer.data.logits(trainer.model, batch), expected, atol=1e-5)
+    expected = torch.log_softmax(trainer.model(torch.from_numpy(data.states)[batch]), -1)
+    assert torch.allclose(trainer.data.log_beliefs(trainer.model, batch), expected, atol=1e-5)
 
 
 def test_training_is_reproducible():

@@ -50,7 +50,7 @@ def test_total_loss_weights_and_per_hypothesis_shape():
     logits = torch.randn(4, 5, 6, 3)
     mask = torch.ones(5, 6, dtype=torch.bool)
     success = torch.tensor([True, False, True, False, True])
-    terms = total_loss(logits, F3, mask, success, torch.full((5,), 6), LossWeights(2.0, 3.0, 5.0))
+    terms = total_loss(torch.log_softmax(logits, -1), F3, mask, success, torch.full((5,), 6), LossWeights(2.0, 3.0, 5.0))
     assert terms["total"].shape == (4,)
     expected = 2 * terms["succ"] + 3 * terms["fail"] + 5 * terms["init_final"]
     assert torch.allclose(terms["total"], expected)

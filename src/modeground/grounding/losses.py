@@ -85,17 +85,17 @@ def initial_mode_prior(logits: torch.Tensor) -> torch.Tensor:
     return (1.0 - torch.softmax(logits, dim=-1)[..., 0]).mean(-1)
 
 
-def total_loss(logits: torch.Tensor, feasibility: torch.Tensor, mask: torch.Tensor, success: torch.Tensor,
+def total_loss(log_beliefs: torch.Tensor, feasibility: torch.Tensor, mask: torch.Tensor, success: torch.Tensor,
                lengths: torch.Tensor, weights: LossWeights, dynamics: tuple | None = None,
                failures_keep_final: bool = True) -> dict[str, torch.Tensor]:
-    """All terms and their weighted sum, each ``(H,)``.  ``logits: (H, N, T, K)``;
+    """All terms and their weighted sum, each ``(H,)``.  ``log_beliefs: (H, N, T, K)``,
+    log-softmax outputs of the classifier;
     ``dynamics``: ``(deltas, predicted)`` of :func:`dynamics_loss`, when lambda_d is used.
 
     ``failures_keep_final``: the paper's assumption that perturbations leave the final
     state in the final mode, so L_final covers every trajectory (true of 2D navigation).
     False where a failure can end elsewhere (a dropped cube): L_final then covers the
     successes only, and a failure may be explained by never reaching the final mode."""
-    log_beliefs = torch.log_softmax(logits, dim=-1)
     scores = transition_scores(log_beliefs.exp(), feasibility, mask)
     end_miss = None
     if not failures_keep_final:

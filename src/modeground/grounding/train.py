@@ -104,13 +104,16 @@ class _Batchable:
     def __len__(self) -> int:
         return len(self.where)
 
-    def logits(self, model: ModeClassifier, index=slice(None)) -> torch.Tensor:
-        """``(H, B, T, K)`` for the trajectories ``index``, each distinct state evaluated once."""
+    def log_beliefs(self, model: ModeClassifier, index=slice(None)) -> torch.Tensor:
+        """``(H, B, T, K)`` log-softmax beliefs for the trajectories ``index``, each
+        distinct state evaluated (and normalised) once, then gathered back to its steps."""
         rows, back = torch.unique(self.where[index], return_inverse=True)
-        out = model(self.distinct[rows])
-        # index_select, not out[:, back]: the latter's backward accumulates in a
-        # thread-dependent order on a CPU, and runs of the same seed would drift apart
-        return out.index_select(1, back.flatten()).reshape(out.shape[0], *back.shape, out.shape[-1])
+        out = torch.log_softmax(model(self.distinct[rows]), dim=-1)
+        # gather, not out[:, back]: the latter's backward accumulates in a thread-dependent
+        # order on a CPU (runs of one seed drift apart); gather's scatter-add does not, and
+        # costs a third of index_select's backward
+        flat = back.reshape(1, -1, 1).expand(out.shape[0], -1, out.shape[-1])
+        return out.gather(1, flat).reshape(out.shape[0], *back.shape, out.shape[-1])
 
     def losses(self, model: ModeClassifier, feasibility, weights, index=slice(None),
                dynamics: DynamicsModel | None = None, failures_keep_final: bool = True) -> dict[str, torch.Tensor]:
@@ -118,7 +121,7 @@ class _Batchable:
         if dynamics is not None:
             deltas = self.deltas[index]
             pair = (deltas, dynamics(deltas[:, :-1]))
-        return total_loss(self.logits(model, index), feasibility, self.mask[index], self.success[index],
+        return total_loss(self.log_beliefs(model, index), feasibility, self.mask[index], self.success[index],
                           self.lengths[index], weights, pair, failures_keep_final)
 
 
@@ -238,7 +241,7 @@ class Trainer:
         labels = self.data.success.cpu().numpy()
         correct = np.zeros(self.model.config.heads)
         for start in range(0, len(self.data), 1000):
-            modes = self.data.logits(self.model, slice(start, start + 1000)).argmax(-1).cpu().numpy()
+            modes = self.data.log_beliefs(self.model, slice(start, start + 1000)).argmax(-1).cpu().numpy()
             for h in range(len(correct)):
                 hit = predicted_success(modes[h], feasibility, lengths[start:start + 1000]) == labels[start:start + 1000]
                 correct[h] += hit.sum()
