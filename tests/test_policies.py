@@ -172,3 +172,22 @@ def test_planner_leaves_a_forbidden_mode_the_shortest_way(square_task):
     assert policy.target[0] == -1  # not joined to the tree from inside the forbidden mode
     action = policy.act(np.arange(1), start)
     np.testing.assert_allclose(action[0], [0.0, 0.1], atol=0.02)
+
+
+def test_planner_joins_trees_smaller_than_its_candidate_count(square_task):
+    """An RRT that found little free space has fewer nodes than the candidates tried when
+    joining, and the trees of other seeds are padded to the largest: a state joins a real
+    node of its own tree, never the padding."""
+    from modeground.policies.planner import PlannerConfig, _costs_to_root
+
+    demos = scripted_demos(square_task, 4, seed=0).states
+    policy = PlanningPolicy(TrueModes(square_task), square_task.spec().feasibility_matrix(), demos,
+                            square_task.bounds, [0, 1], PlannerConfig(nodes=1))
+    assert policy.nodes.shape == (2, 1, 2)  # the roots alone
+    root = policy.nodes[0, 0]
+    policy.nodes = np.stack([[root, root + [0.3, 0.0]], [root, [np.inf, np.inf]]]).astype(np.float32)
+    policy.parents = np.array([[-1, 0], [-1, -1]])
+    policy.costs = np.stack([_costs_to_root(n, p) for n, p in zip(policy.nodes, policy.parents)])
+    states = np.stack([root + [0.35, 0.0], root + [0.35, 0.0]]).astype(np.float32)
+    policy.reset(np.array([0, 1]), states)
+    assert policy.target.tolist() == [0, 0]  # each joins its root (the shortest way home), a real node

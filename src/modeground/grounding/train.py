@@ -53,7 +53,7 @@ class TrainConfig:
     warmup_epochs: int = 10
     final_lr_fraction: float = 0.01
     weights: LossWeights = field(default_factory=lambda: LossWeights(
-        success=300.0, failure=1.0, init_final=1.0, initial_mode_prior=0.3))
+        success=300.0, failure=1.0, init_final=1.0, initial_mode_prior=0.1))
     success_weight_start: float | None = 10.0
     anneal_epochs: int = 40
     prior_points: int = 1000

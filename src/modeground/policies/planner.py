@@ -142,10 +142,12 @@ class PlanningPolicy:
             nodes = self.nodes[trees[rows]]  # (B, N, 2)
             dist = np.linalg.norm(nodes - states[rows, None], axis=-1)
             near = np.argpartition(dist, min(c, dist.shape[1] - 1), axis=1)[:, :c]
+            b, k = near.shape  # k < c where the trees are smaller than c
             ends = np.take_along_axis(nodes, near[..., None], axis=1)
-            b = len(near)
-            ok = self.region.segments_allowed(np.repeat(states[rows], c, axis=0), ends.reshape(-1, 2),
-                                              relax_at_start=True).reshape(b, c)
+            real = np.isfinite(ends).all(-1)  # not the padding of a tree smaller than the largest
+            ends = np.where(real[..., None], ends, states[rows, None])
+            ok = real & self.region.segments_allowed(np.repeat(states[rows], k, axis=0), ends.reshape(-1, 2),
+                                                     relax_at_start=True).reshape(b, k)
             # from inside a forbidden mode the way out is the shortest one (``escape``), not
             # a segment toward the tree, which may cross the mode's true extent
             ok &= self.region.map(states[rows])[:, None] >= 0
