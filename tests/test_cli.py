@@ -77,7 +77,10 @@ def test_bad_inputs_exit_2_and_write_nothing(tmp_path):
     run("nav", "new", "--modes", 3, "--seed", 0, "--out", good_task)
     one_class = tmp_path / "one_class.npz"
     np.savez(one_class, states=np.zeros((4, 10, 2), np.float32), success=np.ones(4, bool))
+    demos = tmp_path / "demos.npz"
+    run("nav", "demos", "--task", good_task, "--n", 3, "--out", demos)
     cases = [
+        ("augment", "--task", good_task, "--demos", demos, "--n-fail", 0),
         ("train", "--task", _bad_task(tmp_path), "--data", one_class),
         ("train", "--task", good_task, "--data", one_class),
         ("train", "--task", good_task, "--data", one_class, "--ablation", "nonsense"),

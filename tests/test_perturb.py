@@ -45,3 +45,9 @@ def test_unknown_kind_rejected(setting):
     task, demos = setting
     with pytest.raises(ValueError, match="unknown perturbation"):
         augment(demos, task.success, task.bounds, 1, 1, seed=0, kind="teleport")
+
+
+def test_one_class_request_rejected(setting):
+    task, demos = setting
+    with pytest.raises(ValueError, match="at least 1"):
+        augment(demos, task.success, task.bounds, 10, 0, seed=0)

@@ -95,6 +95,8 @@ def augment(task: Path = typer.Option(..., help="task file"), demos: Path = type
     with _user_errors():
         if perturbation not in KINDS:
             raise InputError(f"option '--perturbation' is {perturbation!r}; expected one of {', '.join(KINDS)}")
+        if n_success < 1 or n_fail < 1:
+            raise InputError("options '--n-success' and '--n-fail' must be at least 1")
         nav = _load_task(task)
         demo_set = TrajectorySet.load(demos)
         data, report = run_augment(demo_set, nav.success, nav.bounds, n_success, n_fail, seed, perturbation)

@@ -77,6 +77,8 @@ def augment(demos: TrajectorySet, oracle: Callable[[np.ndarray], np.ndarray], bo
     failures are collected; ``oracle(states: (B, T, D)) -> (B,) bool`` labels them."""
     if kind not in KINDS:
         raise ValueError(f"unknown perturbation {kind!r}; expected one of {', '.join(KINDS)}")
+    if n_success < 1 or n_fail < 1:
+        raise ValueError(f"n_success and n_fail must be at least 1 (training needs both labels), not {n_success} and {n_fail}")
     rng = np.random.default_rng(seed)
     goods, bads, tried, succeeded = [], [], 0, 0
     n_good = n_bad = 0
