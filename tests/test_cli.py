@@ -86,6 +86,9 @@ def test_bad_inputs_exit_2_and_write_nothing(tmp_path):
         ("train", "--task", good_task, "--data", one_class, "--ablation", "nonsense"),
         ("train", "--task", good_task, "--data", tmp_path / "missing.npz"),
         ("run", "nav", "--task", _bad_task(tmp_path)),
+        ("run", "nav", "--modes", 1),
+        ("run", "robosuite", "--task", "lift", "--replays", 0),
+        ("nav", "demos", "--task", good_task, "--n", 0),
     ]
     for n, case in enumerate(cases):
         out = tmp_path / f"out{n}"

@@ -56,22 +56,20 @@ def _load_task(path: Path):
 
 
 @nav_app.command("new")
-def nav_new(modes: int = typer.Option(5, help="number of modes K (free space + K-1 polygons)"),
+def nav_new(modes: int = typer.Option(5, min=2, help="number of modes K (free space + K-1 polygons)"),
             seed: int = typer.Option(0, help="random seed"),
             out: Path = typer.Option(..., help="task file to write (JSON)")) -> None:
     """Generate a random chain of connected convex polygons."""
     from modeground.envs.polygon_generator import generate_task
 
     with _user_errors():
-        if modes < 2:
-            raise InputError(f"option '--modes' is {modes}; expected at least 2")
         generate_task(modes, seed).save(out)
     console.print(f"wrote {out} ({modes} modes, seed {seed})")
 
 
 @nav_app.command("demos")
-def nav_demos(task: Path = typer.Option(..., help="task file"), n: int = typer.Option(6, help="number of demos"),
-              seed: int = typer.Option(0), length: int = typer.Option(100, help="states per demo (T)"),
+def nav_demos(task: Path = typer.Option(..., help="task file"), n: int = typer.Option(6, min=1, help="number of demos"),
+              seed: int = typer.Option(0), length: int = typer.Option(100, min=2, help="states per demo (T)"),
               out: Path = typer.Option(..., help="trajectory file to write (.npz)")) -> None:
     """Scripted successful demonstrations."""
     from modeground.envs.polygon_demos import scripted_demos
@@ -84,7 +82,7 @@ def nav_demos(task: Path = typer.Option(..., help="task file"), n: int = typer.O
 
 @app.command()
 def augment(task: Path = typer.Option(..., help="task file"), demos: Path = typer.Option(..., help="demonstrations (.npz)"),
-            n_success: int = typer.Option(500), n_fail: int = typer.Option(500), seed: int = typer.Option(0),
+            n_success: int = typer.Option(500, min=1), n_fail: int = typer.Option(500, min=1), seed: int = typer.Option(0),
             perturbation: str = typer.Option("detour", help="detour | impulse | mixed"),
             out: Path = typer.Option(..., help="trajectory file to write (.npz)")) -> None:
     """Perturbed demo replays labelled by the task's success oracle."""
@@ -95,8 +93,6 @@ def augment(task: Path = typer.Option(..., help="task file"), demos: Path = type
     with _user_errors():
         if perturbation not in KINDS:
             raise InputError(f"option '--perturbation' is {perturbation!r}; expected one of {', '.join(KINDS)}")
-        if n_success < 1 or n_fail < 1:
-            raise InputError("options '--n-success' and '--n-fail' must be at least 1")
         nav = _load_task(task)
         demo_set = TrajectorySet.load(demos)
         data, report = run_augment(demo_set, nav.success, nav.bounds, n_success, n_fail, seed, perturbation)
@@ -124,8 +120,8 @@ def train(task: Optional[Path] = typer.Option(None, help="nav task file; the spe
           data: Path = typer.Option(..., help="labelled trajectories (.npz)"),
           spec: Optional[Path] = typer.Option(None, help="task spec file; overrides the one implied by --task"),
           ablation: Optional[str] = typer.Option(None, help="no_counterfactual | wrong_feasibility | no_prediction_losses | kmeans"),
-          seed: int = typer.Option(0), epochs: Optional[int] = typer.Option(None, help="training epochs (default 300)"),
-          hypotheses: Optional[int] = typer.Option(None, help="hypotheses raced at the start (default 8)"),
+          seed: int = typer.Option(0), epochs: Optional[int] = typer.Option(None, min=1, help="training epochs (default 300)"),
+          hypotheses: Optional[int] = typer.Option(None, min=1, help="hypotheses raced at the start (default 8)"),
           resume: bool = typer.Option(False, help="continue an interrupted run in --out"),
           out: Path = typer.Option(..., help="model directory to write")) -> None:
     """Train the grounding classifier."""
@@ -179,9 +175,9 @@ def plan(task: str = typer.Argument(..., help="the task in words, e.g. 'move the
          backend: str = typer.Option("recorded", help=_BACKEND_HELP),
          model: Optional[str] = typer.Option(None, help=_MODEL_HELP),
          base_url: Optional[str] = typer.Option(None, help=_BASE_URL_HELP),
-         repairs: int = typer.Option(2, help="times a reply that does not parse is sent back with the error"),
+         repairs: int = typer.Option(2, min=0, help="times a reply that does not parse is sent back with the error"),
          timeout: float = typer.Option(60.0, help="seconds per request"),
-         retries: int = typer.Option(3, help="HTTP retries on 429, 5xx and timeouts"),
+         retries: int = typer.Option(3, min=0, help="HTTP retries on 429, 5xx and timeouts"),
          cache_dir: Optional[Path] = typer.Option(None, help="reply cache (default ~/.cache/modeground/llm)"),
          recorded_dir: Optional[Path] = typer.Option(None, help="your own directory of recorded replies"),
          out: Path = typer.Option(..., help="task spec file to write (JSON)")) -> None:
@@ -221,14 +217,14 @@ def _print_plan(result, backend) -> None:
 
 @run_app.command("nav")
 def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
-            modes: Optional[int] = typer.Option(None, help="generate a task with this many modes instead"),
+            modes: Optional[int] = typer.Option(None, min=2, help="generate a task with this many modes instead"),
             seed: int = typer.Option(0), ablations: bool = typer.Option(False, help="also run ablations and baselines"),
             policies: bool = typer.Option(False, help="also evaluate BC, GLiDE+BC and GLiDE+Planning (Table 1)"),
-            episodes: int = typer.Option(1000, help="episodes per policy, setting and training seed"),
-            policy_seeds: int = typer.Option(10, help="training seeds of the policies"),
-            n_success: int = typer.Option(2000, help="successful training replays"),
-            n_fail: int = typer.Option(2000, help="failing training replays"),
-            epochs: Optional[int] = typer.Option(None), hypotheses: Optional[int] = typer.Option(None),
+            episodes: int = typer.Option(1000, min=1, help="episodes per policy, setting and training seed"),
+            policy_seeds: int = typer.Option(10, min=1, help="training seeds of the policies"),
+            n_success: int = typer.Option(2000, min=1, help="successful training replays"),
+            n_fail: int = typer.Option(2000, min=1, help="failing training replays"),
+            epochs: Optional[int] = typer.Option(None, min=1), hypotheses: Optional[int] = typer.Option(None, min=1),
             backend: str = typer.Option("recorded", help="who writes the plan: " + _BACKEND_HELP),
             model: Optional[str] = typer.Option(None, help=_MODEL_HELP),
             base_url: Optional[str] = typer.Option(None, help=_BASE_URL_HELP),
@@ -244,13 +240,7 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
     with _user_errors():
         if (task is None) == (modes is None):
             raise InputError("give exactly one of '--task' and '--modes'")
-        if modes is not None and modes < 2:
-            raise InputError(f"option '--modes' is {modes}; expected at least 2")
         nav = _load_task(task) if task else generate_task(modes, seed)
-        if episodes < 1 or policy_seeds < 1:
-            raise InputError("options '--episodes' and '--policy-seeds' must be at least 1")
-        if n_success < 1 or n_fail < 1:
-            raise InputError("options '--n-success' and '--n-fail' must be at least 1")
         config = NavRunConfig(modes=nav.num_modes, seed=seed, ablations=ablations, n_success=n_success, n_fail=n_fail,
                               train=_train_config(seed, epochs, hypotheses, nav_train_config()),
                               llm=LLMConfig(backend=backend, model=model, base_url=base_url),
@@ -266,10 +256,10 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
 
 @run_app.command("robosuite")
 def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), seed: int = typer.Option(0),
-                  demos: int = typer.Option(10, help="scripted demonstrations"),
-                  replays: int = typer.Option(200, help="perturbed replays, labelled by the simulator"),
-                  workers: int = typer.Option(2, help="simulator processes for the replays"),
-                  epochs: Optional[int] = typer.Option(None), hypotheses: Optional[int] = typer.Option(None),
+                  demos: int = typer.Option(10, min=1, help="scripted demonstrations"),
+                  replays: int = typer.Option(200, min=1, help="perturbed replays, labelled by the simulator"),
+                  workers: int = typer.Option(2, min=1, help="simulator processes for the replays"),
+                  epochs: Optional[int] = typer.Option(None, min=1), hypotheses: Optional[int] = typer.Option(None, min=1),
                   backend: str = typer.Option("recorded", help="who writes the plan: " + _BACKEND_HELP),
                   model: Optional[str] = typer.Option(None, help=_MODEL_HELP),
                   base_url: Optional[str] = typer.Option(None, help=_BASE_URL_HELP),
@@ -280,8 +270,6 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
     from modeground.pipeline_manipulation import ManipulationRunConfig, manipulation_train_config, run_manipulation
 
     with _user_errors():
-        if demos < 1 or replays < 1 or workers < 1:
-            raise InputError("options '--demos', '--replays' and '--workers' must be at least 1")
         train = _train_config(seed, epochs, hypotheses, manipulation_train_config())
         config = ManipulationRunConfig(task=task, seed=seed, demos=demos, replays=replays, workers=workers,
                                        train=train, llm=LLMConfig(backend=backend, model=model, base_url=base_url))
@@ -297,10 +285,10 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
 def rollout(task: Path = typer.Option(..., help="nav task file"),
             model: Path = typer.Option(..., help="model directory (the grounding classifier)"),
             policy: str = typer.Option("glide_planning", help="bc | glide_bc | glide_planning"),
-            episodes: int = typer.Option(100), perturb: bool = typer.Option(False, help="external perturbations"),
-            seed: int = typer.Option(0), seeds: int = typer.Option(1, help="training seeds of the policy"),
+            episodes: int = typer.Option(100, min=1), perturb: bool = typer.Option(False, help="external perturbations"),
+            seed: int = typer.Option(0), seeds: int = typer.Option(1, min=1, help="training seeds of the policy"),
             demos: Optional[Path] = typer.Option(None, help="demonstrations (default: demos.npz beside MODEL)"),
-            max_steps: int = typer.Option(1500, help="steps before an episode times out"),
+            max_steps: int = typer.Option(1500, min=1, help="steps before an episode times out"),
             video: Optional[Path] = typer.Option(None, help="save episode --video-episode as .gif or .mp4"),
             video_episode: int = typer.Option(0, help="which episode the video and --plot show"),
             plot: Optional[Path] = typer.Option(None, help="save that episode as a figure (.png, .pdf)"),
@@ -313,9 +301,8 @@ def rollout(task: Path = typer.Option(..., help="nav task file"),
     with _user_errors():
         if policy not in METHODS:
             raise InputError(f"option '--policy' is {policy!r}; expected one of {', '.join(METHODS)}")
-        if min(episodes, seeds, max_steps) < 1 or not 0 <= video_episode < episodes:
-            raise InputError("options '--episodes', '--seeds', '--max-steps' must be >= 1 and "
-                             "'--video-episode' in 0..episodes-1")
+        if not 0 <= video_episode < episodes:
+            raise InputError(f"option '--video-episode' is {video_episode}; expected 0..{episodes - 1} (one of the episodes)")
         if video is not None and video.suffix not in (".gif", ".mp4"):
             raise InputError(f"option '--video' is {str(video)!r}; expected a .gif or .mp4 file")
         nav = _load_task(task)
