@@ -177,7 +177,8 @@ def run_nav(task: PolygonTask, config: NavRunConfig, out: str | Path, resume: bo
     plots.plot_mode_map(task, maps["GLiDE"][0], out / "mode_map.png", results["mode_overlap"], results["mode_miou"])
     if len(maps) > 1:
         plots.plot_mode_maps(task, maps, out / "ablations.png")
-    plots.plot_segmentation(demo_modes, task.true_modes(demos.states), task.num_modes, out / "segmentation.png")
+    plots.plot_method_segmentations(task.true_modes(demos.states), {"GLiDE": demo_modes}, demos.lengths,
+                                    task.num_modes, out / "segmentation.png", [m.name for m in spec.modes], len(demos))
     write_json_atomic(out / "results.json", results)
     return results
 

@@ -84,21 +84,6 @@ def plot_mode_maps(task: PolygonTask, maps: dict[str, tuple[np.ndarray, float]],
     _save(fig, path)
 
 
-def plot_segmentation(predicted: np.ndarray, true: np.ndarray, num_modes: int, path: str | Path) -> None:
-    """Colour bars, predicted above true, for demos ``predicted, true: (M, T) int``."""
-    m = len(predicted)
-    fig, axes = plt.subplots(m, 1, figsize=(8, 0.9 * m + 0.4), squeeze=False)
-    cmap = mode_colors(num_modes)
-    for i, ax in enumerate(axes[:, 0]):
-        ax.imshow(np.stack([predicted[i], true[i]]), aspect="auto", cmap=cmap, vmin=0, vmax=num_modes - 1,
-                  interpolation="nearest")
-        ax.set_yticks([0, 1], ["predicted", "true"], fontsize=7)
-        ax.set_xticks([])
-        ax.set_ylabel(f"demo {i}", fontsize=7, rotation=0, ha="right", va="center")
-    axes[-1, 0].set_xlabel("time step")
-    _save(fig, path)
-
-
 def _draw_episode(ax, task: PolygonTask, states: np.ndarray, predicted: np.ndarray, jumps: np.ndarray) -> None:
     """``states: (T, 2)`` as dots coloured by ``predicted: (T,)``; teleports (``jumps: (T-1,)
     bool``, between t and t+1) dashed; true polygons outlined."""
