@@ -41,17 +41,17 @@ def table(args) -> None:
 
 
 def show(args) -> None:
-    rows = {r["task"]: r for r in json.loads(args.out.read_text())}
-    tasks = [t for t in ("can", "lift", "square") if t in rows]
+    """The table with one cell per task, its seeds' accuracies joined by " / " in seed order."""
+    rows = sorted(json.loads(args.out.read_text()), key=lambda r: (r["task"], r["seed"]))
+    tasks = [t for t in ("can", "lift", "square") if any(r["task"] == t for r in rows)]
     print("| Method | " + " | ".join(t.capitalize() for t in tasks) + " |")
     print("|---|" + "---|" * len(tasks))
     for method in METHODS:
-        cells = [rows[t]["mode_accuracy"] if method == "GLiDE" else rows[t]["ablations"][method]["mode_accuracy"]
-                 for t in tasks]
-        print(f"| {method} | " + " | ".join(f"{c:.3f}" for c in cells) + " |")
-    for t in tasks:
-        r = rows[t]
-        print(f"{t}: {r['replays']} replays in {r['replay_seconds']:.0f} s "
+        cells = [" / ".join(f"{r['mode_accuracy'] if method == 'GLiDE' else r['ablations'][method]['mode_accuracy']:.3f}"
+                            for r in rows if r["task"] == t) for t in tasks]
+        print(f"| {method} | " + " | ".join(cells) + " |")
+    for r in rows:
+        print(f"{r['task']} seed {r['seed']}: {r['replays']} replays in {r['replay_seconds']:.0f} s "
               f"({60 * r['replays'] / r['replay_seconds']:.1f}/min, {r['replay_success_fraction']:.0%} successful), "
               f"training {r['train_seconds']:.0f} s, whole run {r['wall_seconds']:.0f} s, "
               f"peak {r['peak_memory_mb']:.0f} MB")
