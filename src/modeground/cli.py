@@ -225,6 +225,8 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
             n_success: int = typer.Option(2000, min=1, help="successful training replays"),
             n_fail: int = typer.Option(2000, min=1, help="failing training replays"),
             epochs: Optional[int] = typer.Option(None, min=1), hypotheses: Optional[int] = typer.Option(None, min=1),
+            refine_rounds: int = typer.Option(0, min=0, help="rounds of detours through the learned boundaries, "
+                                                             "each followed by fine-tuning (beyond the paper)"),
             backend: str = typer.Option("recorded", help="who writes the plan: " + _BACKEND_HELP),
             model: Optional[str] = typer.Option(None, help=_MODEL_HELP),
             base_url: Optional[str] = typer.Option(None, help=_BASE_URL_HELP),
@@ -232,6 +234,7 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
             out: Path = typer.Option(..., help="run directory")) -> None:
     """The whole 2D loop: task, demos, perturbations, training, evaluation, plots."""
     from modeground.envs.polygon_generator import generate_task
+    from modeground.grounding.refine import RefineConfig
     from modeground.llm.planner import LLMConfig
     from modeground.pipeline import NavRunConfig, nav_train_config
     from modeground.policies.evaluate import PolicyEvalConfig
@@ -244,7 +247,8 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
         config = NavRunConfig(modes=nav.num_modes, seed=seed, ablations=ablations, n_success=n_success, n_fail=n_fail,
                               train=_train_config(seed, epochs, hypotheses, nav_train_config()),
                               llm=LLMConfig(backend=backend, model=model, base_url=base_url),
-                              policies=policies, policy=PolicyEvalConfig(episodes=episodes, seeds=policy_seeds))
+                              policies=policies, policy=PolicyEvalConfig(episodes=episodes, seeds=policy_seeds),
+                              refine=RefineConfig(rounds=refine_rounds))
         with _progress("", config.train.epochs) as update:
             results = run(nav, config, out, resume=resume, progress=update)
     summary = {k: results[k] for k in ("mode_overlap", "mode_miou", "label_accuracy", "train_seconds")}

@@ -21,18 +21,24 @@ Kind = Literal["detour", "impulse", "mixed"]
 KINDS = ("detour", "impulse", "mixed")
 
 
-def perturb_detour(demos: np.ndarray, rng: np.random.Generator, n: int, bounds: np.ndarray) -> np.ndarray:
+def perturb_detour(demos: np.ndarray, rng: np.random.Generator, n: int, bounds: np.ndarray,
+                   near: np.ndarray | None = None, jitter: float = 0.15) -> np.ndarray:
     """``demos: (M, T, D)`` -> ``(n, T, D)`` replays with one X-Z-Y detour each.
 
     The replay keeps the demo's clock: the steps between X and Y now follow X -> Z -> Y,
     equally spaced along it, so a short X..Y span with a far Z makes long jumps.  Such
     jumps test direct transitions between distant states, which is what pins the mode
-    boundaries of a fully actuated system (paper Fig. 3b)."""
+    boundaries of a fully actuated system (paper Fig. 3b).  Z is uniform in ``bounds``, or,
+    with ``near: (P, D)``, one of those points plus Gaussian noise of std ``jitter``."""
     m, t, d = demos.shape
     source = demos[rng.integers(m, size=n)]
     x = rng.integers(0, t - 2, size=n)
     y = x + 2 + (rng.random(n) * (t - 2 - x)).astype(int)  # uniform in x+2 .. T-1: a step lands inside
-    z = rng.uniform(bounds[:, 0], bounds[:, 1], size=(n, d))
+    if near is None:
+        z = rng.uniform(bounds[:, 0], bounds[:, 1], size=(n, d))
+    else:
+        z = np.clip(near[rng.integers(len(near), size=n)] + rng.normal(0.0, jitter, size=(n, d)),
+                    bounds[:, 0], bounds[:, 1])
     rows = np.arange(n)
     start, end = source[rows, x], source[rows, y]
     first, second = np.linalg.norm(z - start, axis=1), np.linalg.norm(end - z, axis=1)
@@ -72,11 +78,14 @@ class AugmentReport:
 
 def augment(demos: TrajectorySet, oracle: Callable[[np.ndarray], np.ndarray], bounds: np.ndarray,
             n_success: int, n_fail: int, seed: int, kind: Kind = "detour",
-            batch: int = 2000) -> tuple[TrajectorySet, AugmentReport]:
+            batch: int = 2000, near: np.ndarray | None = None) -> tuple[TrajectorySet, AugmentReport]:
     """Perturbs demo replays in batches until ``n_success`` successes and ``n_fail``
-    failures are collected; ``oracle(states: (B, T, D)) -> (B,) bool`` labels them."""
+    failures are collected; ``oracle(states: (B, T, D)) -> (B,) bool`` labels them.
+    ``near: (P, D)``: detours through these points (see :func:`perturb_detour`)."""
     if kind not in KINDS:
         raise ValueError(f"unknown perturbation {kind!r}; expected one of {', '.join(KINDS)}")
+    if near is not None and kind != "detour":
+        raise ValueError(f"'near' points steer detours only, not {kind!r} perturbations")
     if n_success < 1 or n_fail < 1:
         raise ValueError(f"n_success and n_fail must be at least 1 (training needs both labels), not {n_success} and {n_fail}")
     rng = np.random.default_rng(seed)
@@ -87,6 +96,8 @@ def augment(demos: TrajectorySet, oracle: Callable[[np.ndarray], np.ndarray], bo
             half = batch // 2
             states = np.concatenate([perturb_detour(demos.states, rng, half, bounds),
                                      perturb_impulse(demos.states, rng, batch - half, bounds)])
+        elif near is not None:
+            states = perturb_detour(demos.states, rng, batch, bounds, near)
         else:
             states = PERTURBATIONS[kind](demos.states, rng, batch, bounds)
         labels = oracle(states)

@@ -25,6 +25,7 @@ from modeground.errors import InputError
 from modeground.evaluate import label_accuracy, mode_miou, mode_overlap
 from modeground.grounding.ablations import ABLATIONS, ablate
 from modeground.grounding.model import ModeClassifier
+from modeground.grounding.refine import RefineConfig, boundary_points, fine_tune
 from modeground.grounding.train import TrainConfig, train_classifier
 from modeground.io import write_json_atomic
 from modeground.llm.planner import LLMConfig, PlanResult, plan_task
@@ -106,6 +107,7 @@ class NavRunConfig:
     n_test: int = 500
     perturbation: str = "detour"
     train: TrainConfig = field(default_factory=nav_train_config)
+    refine: RefineConfig = field(default_factory=RefineConfig)
     llm: LLMConfig = field(default_factory=LLMConfig)
     ablations: bool = False
     policies: bool = False
@@ -150,11 +152,15 @@ def run_nav(task: PolygonTask, config: NavRunConfig, out: str | Path, resume: bo
         return (lambda epoch, stats: progress(name, epoch, config.train.epochs)) if progress else None
 
     model, summary = fit_grounding(spec, data, config.train, out / "model", resume=resume, progress=tick("train"))
+    if config.refine.rounds:
+        model, summary = _refine(task, spec, demos, data, model, summary, config, out / "model")
     results = {"seed": config.seed, "version": __version__, "modes": task.num_modes,
                **evaluate_grounding(task, model, spec, test),
                "train_seconds": summary["train_seconds"], "augment_seconds": augment_seconds,
                "raw_success_fraction": report.raw_success_fraction,
                "final_losses": summary["final_losses"]}
+    if config.refine.rounds:
+        results["refine_seconds"] = summary["refine_seconds"]
     _, _, grid = task.grid()
     maps = {"GLiDE": (model.predict(grid), results["mode_overlap"])}
     if config.ablations:
@@ -181,6 +187,26 @@ def run_nav(task: PolygonTask, config: NavRunConfig, out: str | Path, resume: bo
                                     task.num_modes, out / "segmentation.png", [m.name for m in spec.modes], len(demos))
     write_json_atomic(out / "results.json", results)
     return results
+
+
+def _refine(task: PolygonTask, spec: TaskSpec, demos: TrajectorySet, data: TrajectorySet, model: ModeClassifier,
+            summary: dict, config: NavRunConfig, out: Path) -> tuple[ModeClassifier, dict]:
+    """``config.refine.rounds`` rounds of detours through the classifier's boundaries on the
+    evaluation grid's points (no ground truth: only its own predictions), each followed by
+    fine-tuning on every replay so far; the refined model replaces the saved one."""
+    started = time.perf_counter()
+    _, _, grid = task.grid()
+    side = int(round(np.sqrt(len(grid))))
+    for round_ in range(config.refine.rounds):
+        near = boundary_points(model.predict(grid).reshape(side, side), grid)
+        extra, _ = augment(demos, task.success, task.bounds, config.n_success, config.n_fail,
+                           seed=config.seed + 20_000 + round_, near=near)
+        data = TrajectorySet.concatenate([data, extra])
+        model = fine_tune(model, data.select_features(spec.features), spec.feasibility_matrix(), config.train,
+                          config.refine)
+    model.save(out)
+    seconds = time.perf_counter() - started
+    return model, {**summary, "train_seconds": summary["train_seconds"] + seconds, "refine_seconds": seconds}
 
 
 def _evaluate_policies(task: PolygonTask, model, spec: TaskSpec, demos: TrajectorySet, config: NavRunConfig,

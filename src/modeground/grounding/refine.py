@@ -1,0 +1,44 @@
+"""Boundary-targeted counterfactuals (beyond the paper): after training, a further round of
+detours through the classifier's own mode boundaries, labelled by the oracle, then
+fine-tuning on all replays.  Uniform detours seldom test the places where a grounding is
+wrong; these test exactly where it draws its boundaries (README, "Training, as measured")."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from modeground.data import TrajectorySet
+from modeground.grounding.model import ModeClassifier
+from modeground.grounding.train import TrainConfig, Trainer
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    rounds: int = 0  # boundary-targeted rounds after the first training
+    epochs: int = 60
+    lr: float = 3e-3
+
+
+def boundary_points(predicted: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """``predicted: (R, C) int`` modes on a grid, ``points: (R*C, D)`` its states in the same
+    (row-major) order -> ``(P, D)``: the states with a 4-neighbour of another mode."""
+    edge = np.zeros(predicted.shape, bool)
+    rows, cols = predicted[1:] != predicted[:-1], predicted[:, 1:] != predicted[:, :-1]
+    edge[1:] |= rows
+    edge[:-1] |= rows
+    edge[:, 1:] |= cols
+    edge[:, :-1] |= cols
+    return points[edge.ravel()]
+
+
+def fine_tune(model: ModeClassifier, data: TrajectorySet, feasibility: np.ndarray, base: TrainConfig,
+              config: RefineConfig) -> ModeClassifier:
+    """Continues training the one-hypothesis ``model`` on ``data`` with the losses of
+    ``base``, at the full success weight, for ``config.epochs`` with a short warm-up."""
+    tuned = replace(base, hidden=model.config.hidden, hypotheses=1, race_epochs=0, epochs=config.epochs,
+                    lr=config.lr, warmup_epochs=2, success_weight_start=None)
+    trainer = Trainer(data, feasibility, tuned)
+    trainer.model.load_state_dict(model.state_dict())
+    return trainer.run().cpu()
