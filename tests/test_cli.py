@@ -44,11 +44,11 @@ def test_end_to_end_small(tmp_path):
 def test_run_nav_writes_results_and_plots(tmp_path):
     out = tmp_path / "run"
     result = run("run", "nav", "--modes", 3, "--seed", 2, "--n-success", 300, "--n-fail", 300, "--epochs", 6,
-                 "--hypotheses", 2, "--ablations",
+                 "--hypotheses", 2, "--refine-rounds", 1, "--ablations",
                  "--policies", "--episodes", 10, "--policy-seeds", 2, "--out", out)
     assert result.exit_code == 0, result.output
     results = json.loads((out / "results.json").read_text())
-    for key in ("mode_overlap", "mode_miou", "label_accuracy", "train_seconds", "seed", "version"):
+    for key in ("mode_overlap", "mode_miou", "label_accuracy", "train_seconds", "seed", "version", "refine_seconds"):
         assert key in results
     assert set(results["ablations"]) == {"no_counterfactual", "wrong_feasibility", "no_prediction_losses", "kmeans"}
     assert set(results["policies"]) == {"bc", "glide_bc", "glide_planning"}

@@ -152,3 +152,26 @@ def test_training_is_reproducible():
     weights = [torch.cat([w.flatten() for w in Trainer(data, task.spec().feasibility_matrix(), config).run().weights])
                for _ in range(2)]
     assert torch.equal(weights[0], weights[1])
+
+
+def test_boundary_points_are_the_cells_beside_another_mode():
+    from modeground.grounding.refine import boundary_points
+
+    predicted = np.zeros((3, 4), int)
+    predicted[:, 0] = 1
+    points = np.arange(24).reshape(12, 2)
+    assert np.array_equal(boundary_points(predicted, points), points[[0, 1, 4, 5, 8, 9]])
+
+
+def test_fine_tune_starts_from_the_given_model(small_problem):
+    from modeground.grounding.refine import RefineConfig, fine_tune
+
+    task, _, data = small_problem
+    feasibility = task.spec().feasibility_matrix()
+    model, _ = train_classifier(data, feasibility, TrainConfig(hidden=(16, 16), hypotheses=1, race_epochs=1,
+                                                               epochs=10, batch_size=50))
+    _, _, grid = task.grid(40)
+    still = fine_tune(model, data, feasibility, TrainConfig(batch_size=50), RefineConfig(epochs=1, lr=1e-12))
+    assert np.array_equal(still.predict(grid), model.predict(grid))
+    moved = fine_tune(model, data, feasibility, TrainConfig(batch_size=50), RefineConfig(epochs=5, lr=1e-2))
+    assert not torch.equal(moved.weights[0], model.weights[0])

@@ -51,3 +51,22 @@ def test_one_class_request_rejected(setting):
     task, demos = setting
     with pytest.raises(ValueError, match="at least 1"):
         augment(demos, task.success, task.bounds, 10, 0, seed=0)
+
+
+def test_detours_near_given_points_pass_by_them(setting):
+    task, demos = setting
+    target = np.array([[6.0, -6.0]])
+    rng = np.random.default_rng(2)
+
+    def closest(states):
+        return np.linalg.norm(states - target, axis=-1).min(axis=1)
+
+    steered = closest(perturb_detour(demos.states, rng, 200, task.bounds, near=target, jitter=0.0))
+    uniform = closest(perturb_detour(demos.states, rng, 200, task.bounds))
+    assert np.median(steered) < 0.5 < 2.0 < np.median(uniform)
+
+
+def test_near_points_only_steer_detours(setting):
+    task, demos = setting
+    with pytest.raises(ValueError, match="detours only"):
+        augment(demos, task.success, task.bounds, 1, 1, seed=0, kind="impulse", near=np.zeros((1, 2)))
