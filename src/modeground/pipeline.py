@@ -195,10 +195,9 @@ def _refine(task: PolygonTask, spec: TaskSpec, demos: TrajectorySet, data: Traje
     evaluation grid's points (no ground truth: only its own predictions), each followed by
     fine-tuning on every replay so far; the refined model replaces the saved one."""
     started = time.perf_counter()
-    _, _, grid = task.grid()
-    side = int(round(np.sqrt(len(grid))))
+    xs, ys, grid = task.grid()
     for round_ in range(config.refine.rounds):
-        near = boundary_points(model.predict(grid).reshape(side, side), grid)
+        near = boundary_points(model.predict(grid).reshape(len(ys), len(xs)), grid)
         extra, _ = augment(demos, task.success, task.bounds, config.n_success, config.n_fail,
                            seed=config.seed + 20_000 + round_, near=near)
         data = TrajectorySet.concatenate([data, extra])
