@@ -5,7 +5,8 @@ import torch
 from modeground.evaluate import label_accuracy, mode_miou, mode_overlap, predicted_success, segment_boundaries
 from modeground.grounding.model import ClassifierConfig, ModeClassifier
 from modeground.grounding.losses import LossWeights, initial_mode_prior
-from modeground.grounding.train import TrainConfig, Trainer, learning_rate, loss_weights, train_classifier
+from modeground.grounding.train import (TrainConfig, Trainer, distinct_rows, learning_rate, loss_weights,
+                                       train_classifier)
 
 
 def test_checkpoint_round_trip(tmp_path):
@@ -137,6 +138,14 @@ def test_batches_evaluate_each_distinct_state_once_and_match_the_full_forward(sm
     assert len(trainer.data.distinct) < 0.6 * data.states.shape[0] * data.states.shape[1]
     expected = torch.log_softmax(trainer.model(torch.from_numpy(data.states)[batch]), -1)
     assert torch.allclose(trainer.data.log_beliefs(trainer.model, batch), expected, atol=1e-5)
+
+
+def test_distinct_rows_keeps_one_row_per_state():
+    rows = np.array([[1.0, 2.0], [3.0, 4.0], [1.0, 2.0], [1.0, 5.0], [3.0, 4.0]], np.float32)
+    distinct, where = distinct_rows(rows)
+    assert len(distinct) == 3 and where.shape == (5,)
+    np.testing.assert_array_equal(distinct[where], rows)
+    assert where[0] == where[2] and where[1] == where[4] and len({where[0], where[1], where[3]}) == 3
 
 
 def test_training_is_reproducible():

@@ -19,6 +19,7 @@ class RefineConfig:
     rounds: int = 0  # boundary-targeted rounds after the first training
     epochs: int = 60
     lr: float = 3e-3
+    batch_size: int = 100
 
 
 def boundary_points(predicted: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -38,7 +39,7 @@ def fine_tune(model: ModeClassifier, data: TrajectorySet, feasibility: np.ndarra
     """Continues training the one-hypothesis ``model`` on ``data`` with the losses of
     ``base``, at the full success weight, for ``config.epochs`` with a short warm-up."""
     tuned = replace(base, hidden=model.config.hidden, hypotheses=1, race_epochs=0, epochs=config.epochs,
-                    lr=config.lr, warmup_epochs=2, success_weight_start=None)
+                    lr=config.lr, batch_size=config.batch_size, warmup_epochs=2, success_weight_start=None)
     trainer = Trainer(data, feasibility, tuned)
     trainer.model.load_state_dict(model.state_dict())
     return trainer.run().cpu()

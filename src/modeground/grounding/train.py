@@ -96,7 +96,7 @@ class _Batchable:
             raw = data.states[:, 1:] - data.states[:, :-1]
             scale = raw[data.mask[:, 1:]].std(0).clip(1e-6)
             deltas = torch.from_numpy((raw / scale).astype(np.float32)).to(device)
-        distinct, where = np.unique(data.states.reshape(-1, data.states.shape[2]), axis=0, return_inverse=True)
+        distinct, where = distinct_rows(data.states.reshape(-1, data.states.shape[2]))
         return cls(torch.from_numpy(distinct).to(device), torch.from_numpy(where.reshape(data.states.shape[:2])).to(device),
                    torch.from_numpy(data.mask).to(device), torch.from_numpy(data.success).to(device),
                    torch.from_numpy(data.lengths).to(device), deltas)
@@ -123,6 +123,17 @@ class _Batchable:
             pair = (deltas, dynamics(deltas[:, :-1]))
         return total_loss(self.log_beliefs(model, index), feasibility, self.mask[index], self.success[index],
                           self.lengths[index], weights, pair, failures_keep_final)
+
+
+def distinct_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``rows: (M, D) float32`` -> ``(distinct (U, D), where (M,))`` with ``distinct[where] == rows``.
+
+    Compares each row's bytes as one value: ``np.unique(axis=0)`` sorts lexicographically
+    column by column and takes ~1 s on the 10^6 rows of a refined training set."""
+    rows = np.ascontiguousarray(rows)
+    keys = rows.view(np.dtype((np.void, rows.dtype.itemsize * rows.shape[1]))).ravel()
+    _, first, where = np.unique(keys, return_index=True, return_inverse=True)
+    return rows[first], where.ravel()
 
 
 def loss_weights(config: TrainConfig, epoch: float) -> LossWeights:
@@ -252,6 +263,10 @@ class Trainer:
         (``race_by="labels"``), or the one with the lowest total training loss
         (``"loss"``): with a few hundred trajectories the label accuracies differ by one or
         two trajectories, while the dynamics loss in the total tells groundings apart."""
+        if self.model.config.heads == 1:  # nothing to race
+            self.history.append({"epoch": self.epoch, "kept": 0})
+            self.kept_head = 0
+            return
         losses = self.full_losses()
         accuracy = self.label_accuracy()
         keys = (losses["total"], -accuracy) if self.config.race_by == "labels" else (losses["total"],)
