@@ -126,14 +126,21 @@ class _Batchable:
 
 
 def distinct_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``rows: (M, D) float32`` -> ``(distinct (U, D), where (M,))`` with ``distinct[where] == rows``.
+    """``rows: (M, D) float32`` -> ``(distinct (U, D), where (M,))`` with ``distinct[where] == rows``,
+    ``distinct`` in lexicographic order as ``np.unique(rows, axis=0)`` gives it.
 
-    Compares each row's bytes as one value: ``np.unique(axis=0)`` sorts lexicographically
-    column by column and takes ~1 s on the 10^6 rows of a refined training set."""
+    Compares each row's bytes as one value, then sorts only the distinct rows:
+    ``np.unique(axis=0)`` sorts all of them column by column (~1 s on the 10^6 rows of a
+    refined training set). The order is kept because it fixes the order in which
+    gradients are summed, and with it trained results to the last bit."""
     rows = np.ascontiguousarray(rows)
     keys = rows.view(np.dtype((np.void, rows.dtype.itemsize * rows.shape[1]))).ravel()
     _, first, where = np.unique(keys, return_index=True, return_inverse=True)
-    return rows[first], where.ravel()
+    distinct = rows[first]
+    order = np.lexsort(distinct.T[::-1])
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return distinct[order], rank[where.ravel()]
 
 
 def loss_weights(config: TrainConfig, epoch: float) -> LossWeights:
