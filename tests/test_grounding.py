@@ -183,7 +183,8 @@ def test_fine_tune_starts_from_the_given_model(small_problem):
     model, _ = train_classifier(data, feasibility, TrainConfig(hidden=(16, 16), hypotheses=1, race_epochs=1,
                                                                epochs=10, batch_size=50))
     _, _, grid = task.grid(40)
-    still = fine_tune(model, data, feasibility, TrainConfig(batch_size=50), RefineConfig(epochs=1, lr=1e-12))
+    still, _ = fine_tune(model, data, feasibility, TrainConfig(batch_size=50), RefineConfig(epochs=1, lr=1e-12))
     assert np.array_equal(still.predict(grid), model.predict(grid))
-    moved = fine_tune(model, data, feasibility, TrainConfig(batch_size=50), RefineConfig(epochs=5, lr=1e-2))
+    moved, losses = fine_tune(model, data, feasibility, TrainConfig(batch_size=50), RefineConfig(epochs=5, lr=1e-2))
     assert not torch.equal(moved.weights[0], model.weights[0])
+    assert set(losses) == {"succ", "fail", "init_final", "total"}

@@ -153,7 +153,7 @@ def run_nav(task: PolygonTask, config: NavRunConfig, out: str | Path, resume: bo
 
     model, summary = fit_grounding(spec, data, config.train, out / "model", resume=resume, progress=tick("train"))
     if config.refine.rounds:
-        model, summary = _refine(task, spec, demos, data, model, summary, config, out / "model")
+        model, summary = _refine(task, spec, demos, data, model, summary, config, out / "model", progress)
     results = {"seed": config.seed, "version": __version__, "modes": task.num_modes,
                **evaluate_grounding(task, model, spec, test),
                "train_seconds": summary["train_seconds"], "augment_seconds": augment_seconds,
@@ -190,22 +190,35 @@ def run_nav(task: PolygonTask, config: NavRunConfig, out: str | Path, resume: bo
 
 
 def _refine(task: PolygonTask, spec: TaskSpec, demos: TrajectorySet, data: TrajectorySet, model: ModeClassifier,
-            summary: dict, config: NavRunConfig, out: Path) -> tuple[ModeClassifier, dict]:
+            summary: dict, config: NavRunConfig, out: Path,
+            progress: Callable[[str, int, int], None] | None) -> tuple[ModeClassifier, dict]:
     """``config.refine.rounds`` rounds of detours through the classifier's boundaries on the
     evaluation grid's points (no ground truth: only its own predictions), each followed by
-    fine-tuning on every replay so far; the refined model replaces the saved one."""
+    fine-tuning on every replay so far; the refined model replaces the saved one, and its
+    ``train.json`` gains the rounds.  Not resumable mid-way: a resumed run repeats them
+    (deterministically) from the first training's final state."""
     started = time.perf_counter()
     xs, ys, grid = task.grid()
+    rounds = []
     for round_ in range(config.refine.rounds):
+        round_started = time.perf_counter()
         near = boundary_points(model.predict(grid).reshape(len(ys), len(xs)), grid)
-        extra, _ = augment(demos, task.success, task.bounds, config.n_success, config.n_fail,
-                           seed=config.seed + 20_000 + round_, near=near)
+        extra, report = augment(demos, task.success, task.bounds, config.n_success, config.n_fail,
+                                seed=config.seed + 20_000 + round_, near=near)
         data = TrajectorySet.concatenate([data, extra])
-        model = fine_tune(model, data.select_features(spec.features), spec.feasibility_matrix(), config.train,
-                          config.refine)
+        tick = (lambda epoch, stats, r=round_: progress(f"refine {r + 1}", epoch, config.refine.epochs)
+                if progress else None)
+        model, losses = fine_tune(model, data.select_features(spec.features), spec.feasibility_matrix(),
+                                  config.train, config.refine, progress=tick)
+        rounds.append({"boundary_points": len(near), "replays": len(data),
+                       "raw_success_fraction": report.raw_success_fraction,
+                       "seconds": time.perf_counter() - round_started, "final_losses": losses})
     model.save(out)
     seconds = time.perf_counter() - started
-    return model, {**summary, "train_seconds": summary["train_seconds"] + seconds, "refine_seconds": seconds}
+    trained = json.loads((out / "train.json").read_text())
+    write_json_atomic(out / "train.json", {**trained, "refine": {"config": asdict(config.refine), "rounds": rounds}})
+    return model, {**summary, "train_seconds": summary["train_seconds"] + seconds, "refine_seconds": seconds,
+                   "final_losses": rounds[-1]["final_losses"]}
 
 
 def _evaluate_policies(task: PolygonTask, model, spec: TaskSpec, demos: TrajectorySet, config: NavRunConfig,

@@ -6,6 +6,7 @@ wrong; these test exactly where it draws its boundaries (README, "Training, as m
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Callable
 
 import numpy as np
 
@@ -35,11 +36,14 @@ def boundary_points(predicted: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 
 def fine_tune(model: ModeClassifier, data: TrajectorySet, feasibility: np.ndarray, base: TrainConfig,
-              config: RefineConfig) -> ModeClassifier:
+              config: RefineConfig, progress: Callable[[int, dict], None] | None = None
+              ) -> tuple[ModeClassifier, dict[str, float]]:
     """Continues training the one-hypothesis ``model`` on ``data`` with the losses of
-    ``base``, at the full success weight, for ``config.epochs`` with a short warm-up."""
+    ``base``, at the full success weight, for ``config.epochs`` with a short warm-up;
+    returns the tuned model and its loss terms on ``data``."""
     tuned = replace(base, hidden=model.config.hidden, hypotheses=1, race_epochs=0, epochs=config.epochs,
                     lr=config.lr, batch_size=config.batch_size, warmup_epochs=2, success_weight_start=None)
     trainer = Trainer(data, feasibility, tuned)
     trainer.model.load_state_dict(model.state_dict())
-    return trainer.run().cpu()
+    tuned_model = trainer.run(progress=progress)
+    return tuned_model.cpu(), {k: float(v[0]) for k, v in trainer.full_losses().items()}
