@@ -49,7 +49,8 @@ def generated(args) -> None:
             res = json.loads((run_dir / "results.json").read_text())
             rows.append({"modes": modes, "seed": seed, "mode_overlap": res["mode_overlap"], "mode_miou": res["mode_miou"],
                          "label_accuracy": res["label_accuracy"], "train_seconds": res["train_seconds"],
-                         "run_seconds": wall, "peak_memory_mb": res["peak_memory_mb"]})
+                         "refine_seconds": res.get("refine_seconds", 0.0), "run_seconds": wall,
+                         "peak_memory_mb": res["peak_memory_mb"]})
             write_json_atomic(args.out, rows)
             print(json.dumps(rows[-1]), flush=True)
     for modes in args.modes:

@@ -225,8 +225,9 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
             n_success: int = typer.Option(2000, min=1, help="successful training replays"),
             n_fail: int = typer.Option(2000, min=1, help="failing training replays"),
             epochs: Optional[int] = typer.Option(None, min=1), hypotheses: Optional[int] = typer.Option(None, min=1),
-            refine_rounds: int = typer.Option(0, min=0, help="rounds of detours through the learned boundaries, "
-                                                             "each followed by fine-tuning (beyond the paper)"),
+            refine_rounds: int = typer.Option(2, min=0, help="rounds of detours through the learned boundaries, "
+                                                             "each followed by fine-tuning (beyond the paper; "
+                                                             "0: the paper's single round)"),
             backend: str = typer.Option("recorded", help="who writes the plan: " + _BACKEND_HELP),
             model: Optional[str] = typer.Option(None, help=_MODEL_HELP),
             base_url: Optional[str] = typer.Option(None, help=_BASE_URL_HELP),

@@ -90,9 +90,10 @@ def evaluate_grounding(task: PolygonTask, model: Segmenter, spec: TaskSpec,
 
 def nav_train_config() -> TrainConfig:
     """The training defaults of ``run nav``, for its 4000 replays (README, "Training, as
-    measured"): ``TrainConfig``'s 6000 updates (set for 1000 trajectories) in 150 epochs
-    of 40 batches, its race of 400 updates, and the success-weight ramp over 800."""
-    return TrainConfig(epochs=150, race_epochs=10, anneal_epochs=20, warmup_epochs=5)
+    measured"): 4000 updates in 100 epochs of 40 batches (``TrainConfig`` has 6000 for
+    1000 trajectories; the boundary-targeted rounds that follow take the rest of the
+    time budget), its race of 400 updates, and the success-weight ramp over 800."""
+    return TrainConfig(epochs=100, race_epochs=10, anneal_epochs=20, warmup_epochs=5)
 
 
 @dataclass(frozen=True)

@@ -17,10 +17,13 @@ from modeground.grounding.train import TrainConfig, Trainer
 
 @dataclass(frozen=True)
 class RefineConfig:
-    rounds: int = 0  # boundary-targeted rounds after the first training
-    epochs: int = 60
+    """The defaults of ``run nav`` (README, "Training, as measured"): each round adds as
+    many replays as the first training had and fine-tunes on all of them."""
+
+    rounds: int = 2  # boundary-targeted rounds after the first training
+    epochs: int = 20
     lr: float = 3e-3
-    batch_size: int = 100
+    batch_size: int = 200
 
 
 def boundary_points(predicted: np.ndarray, points: np.ndarray) -> np.ndarray:
