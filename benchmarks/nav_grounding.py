@@ -132,11 +132,13 @@ def table(args) -> None:
     print("| task | overlap | mIoU | train s |\n|---|---|---|---|")
     for r in _rows(args.reference):
         print(f"| {r['task']} | {r['mode_overlap']:.3f} | {r['mode_miou']:.3f} | {r['train_seconds']:.0f} |")
-    print("\n| modes | seed | overlap | mIoU | label acc. | train s | run s | peak MB |\n|---|---|---|---|---|---|---|---|")
+    print("\n| modes | seed | overlap | mIoU | label acc. | train s (refine) | run s | peak MB |\n"
+          "|---|---|---|---|---|---|---|---|")
     rows = _rows(args.generated)
     for r in rows:
         print(f"| {r['modes']} | {r['seed']} | {r['mode_overlap']:.3f} | {r['mode_miou']:.3f} | {r['label_accuracy']:.3f} "
-              f"| {r['train_seconds']:.0f} | {r['run_seconds']:.0f} | {r['peak_memory_mb']:.0f} |")
+              f"| {r['train_seconds']:.0f} ({r.get('refine_seconds', 0.0):.0f}) | {r['run_seconds']:.0f} "
+              f"| {r['peak_memory_mb']:.0f} |")
     for modes in sorted({r["modes"] for r in rows}):
         sel = [r for r in rows if r["modes"] == modes]
         print(f"| {modes} | median | {statistics.median(r['mode_overlap'] for r in sel):.3f} "

@@ -207,8 +207,8 @@ def _refine(task: PolygonTask, spec: TaskSpec, demos: TrajectorySet, data: Traje
         extra, report = augment(demos, task.success, task.bounds, config.n_success, config.n_fail,
                                 seed=config.seed + 20_000 + round_, near=near)
         data = TrajectorySet.concatenate([data, extra])
-        tick = (lambda epoch, stats, r=round_: progress(f"refine {r + 1}", epoch, config.refine.epochs)
-                if progress else None)
+        tick = None if progress is None else (
+            lambda epoch, stats, r=round_: progress(f"refine {r + 1}", epoch, config.refine.epochs))
         model, losses = fine_tune(model, data.select_features(spec.features), spec.feasibility_matrix(),
                                   config.train, config.refine, progress=tick)
         rounds.append({"boundary_points": len(near), "replays": len(data),
