@@ -54,7 +54,7 @@ def test_run_nav_writes_results_and_plots(tmp_path):
     assert [r["replays"] for r in refine["rounds"]] == [1200]  # 600 + 600 aimed at the boundaries
     assert results["final_losses"] == refine["rounds"][0]["final_losses"]
     saved = json.loads(run("evaluate", "--task", out / "task.json", "--model", out / "model").output)
-    assert saved["mode_overlap"] == results["mode_overlap"]  # the refined model is the one saved
+    assert saved["mode_overlap"] == round(results["mode_overlap"], 4)  # the refined model is the one saved
     assert set(results["ablations"]) == {"no_counterfactual", "wrong_feasibility", "no_prediction_losses", "kmeans"}
     assert set(results["policies"]) == {"bc", "glide_bc", "glide_planning"}
     for block in results["policies"].values():
