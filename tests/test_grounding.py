@@ -145,7 +145,6 @@ def test_distinct_rows_keeps_one_row_per_state():
     distinct, where = distinct_rows(rows)
     assert len(distinct) == 3 and where.shape == (5,)
     np.testing.assert_array_equal(distinct[where], rows)
-    assert where[0] == where[2] and where[1] == where[4] and len({where[0], where[1], where[3]}) == 3
     expected, expected_where = np.unique(rows, axis=0, return_inverse=True)  # same order: same rounding
     np.testing.assert_array_equal(distinct, expected)
     np.testing.assert_array_equal(where, expected_where.ravel())

@@ -127,7 +127,8 @@ class _Batchable:
 
 def distinct_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``rows: (M, D) float32`` -> ``(distinct (U, D), where (M,))`` with ``distinct[where] == rows``,
-    ``distinct`` in lexicographic order as ``np.unique(rows, axis=0)`` gives it.
+    ``distinct`` in lexicographic order as ``np.unique(rows, axis=0)`` gives it (which,
+    unlike this, would merge -0.0 with 0.0).
 
     Compares each row's bytes as one value, then sorts only the distinct rows:
     ``np.unique(axis=0)`` sorts all of them column by column (~1 s on the 10^6 rows of a
