@@ -1,7 +1,7 @@
-"""Boundary-targeted counterfactuals (beyond the paper): after training, a further round of
-detours through the classifier's own mode boundaries, labelled by the oracle, then
-fine-tuning on all replays.  Uniform detours seldom test the places where a grounding is
-wrong; these test exactly where it draws its boundaries (README, "Training, as measured")."""
+"""Boundary-targeted counterfactuals (beyond the paper): after training, further rounds of
+detours through the classifier's own mode boundaries, labelled by the oracle, each
+followed by fine-tuning on all replays.  Uniform detours seldom test the places where a grounding is
+wrong; these test exactly where it draws its boundaries (README, "Measured")."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from modeground.grounding.train import TrainConfig, Trainer
 
 @dataclass(frozen=True)
 class RefineConfig:
-    """The defaults of ``run nav`` (README, "Training, as measured"): each round adds as
+    """The defaults of ``run nav`` (README, "Measured"): each round adds as
     many replays as the first training had and fine-tunes on all of them."""
 
     rounds: int = 2  # boundary-targeted rounds after the first training
