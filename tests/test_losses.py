@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 import torch
 
-from modeground.grounding.losses import (LossWeights, dynamics_loss, failure_loss, init_final_loss, success_loss, total_loss,
-                                         transition_scores)
+from modeground.grounding.losses import (LossWeights, dynamics_loss, failure_loss, init_final_loss, log_failure_loss,
+                                         success_loss, total_loss, transition_scores)
 from modeground.spec import TaskSpec
 
 F3 = torch.tensor(TaskSpec.chain(3).feasibility_matrix())  # [[0,0,-1],[0,0,0],[0,0,0]]
@@ -29,6 +29,29 @@ def test_success_and_failure_losses_hand_computed():
     assert success_loss(scores, mask, success).item() == pytest.approx((0 + 1 / 3) / 2)
     # failure: two jumps sum -2, clipped at -1
     assert failure_loss(scores, success).item() == pytest.approx(-1.0)
+
+
+def test_log_failure_loss_hand_computed():
+    # failure 0: E = 0.5, loss log 2; failure 1: E = 2 (two jumps), clipped to 0; the success is ignored
+    scores = torch.tensor([[[-0.25, -0.25], [-1.5, -0.5], [-3.0, 0.0]]])
+    success = torch.tensor([False, False, True])
+    assert log_failure_loss(scores, success).item() == pytest.approx(np.log(2) / 2)
+    # the belief that the last state is not final adds to E, as in failure_loss
+    end_miss = torch.tensor([[0.5, 0.0, 0.0]])
+    assert log_failure_loss(scores, success, end_miss).item() == pytest.approx(0.0)
+
+
+def test_log_failure_loss_pulls_where_the_paper_s_vanishes():
+    # a failure 0 -> 2 that a saturated grounding calls 0 -> 1: the paper's gradient on the
+    # logits is ~e-12, the log loss's ~1 (its gradient is the paper's over E)
+    grads = {}
+    for name, loss in (("paper", failure_loss), ("log", log_failure_loss)):
+        logits = torch.tensor([[[[30.0, 0, 0], [0, 30.0, 3.0]]]], requires_grad=True)
+        scores = transition_scores(torch.softmax(logits, -1), F3, torch.ones(1, 2, dtype=torch.bool))
+        loss(scores, torch.tensor([False])).sum().backward()
+        grads[name] = logits.grad[0, 0, 1]
+    assert grads["paper"].abs().max() < 1e-9
+    assert grads["log"][2] < -0.9 and grads["log"][1] > 0.9  # raises belief in mode 2, lowers mode 1
 
 
 def test_padding_is_ignored():

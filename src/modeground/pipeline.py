@@ -10,7 +10,7 @@ import json
 import platform
 import resource
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Protocol
 
@@ -92,8 +92,11 @@ def nav_train_config() -> TrainConfig:
     """The training defaults of ``run nav``, for its 4000 replays (README, "Training, as
     measured"): 4000 updates in 100 epochs of 40 batches (``TrainConfig`` has 6000 for
     1000 trajectories; the boundary-targeted rounds that follow take the rest of the
-    time budget), its race of 400 updates, and the success-weight ramp over 800."""
-    return TrainConfig(epochs=100, race_epochs=10, anneal_epochs=20, warmup_epochs=5)
+    time budget), its race of 400 updates, the success-weight ramp over 800, and L_fail
+    in log space at weight 0.5 (``TrainConfig`` keeps the paper's L_fail at weight 1)."""
+    base = TrainConfig()
+    return TrainConfig(epochs=100, race_epochs=10, anneal_epochs=20, warmup_epochs=5, log_failures=True,
+                       weights=replace(base.weights, failure=0.5))
 
 
 @dataclass(frozen=True)

@@ -51,6 +51,21 @@ def failure_loss(scores: torch.Tensor, success: torch.Tensor, end_miss: torch.Te
     return (per_traj * weight).sum(-1) / weight.sum().clamp_min(1)
 
 
+def log_failure_loss(scores: torch.Tensor, success: torch.Tensor, end_miss: torch.Tensor | None = None) -> torch.Tensor:
+    """L_fail in log space: ``1/N sum_{tau-} max(0, -log E)`` with ``E = -sum_t f_t`` a
+    failure's expected infeasibility (``end_miss`` added as in :func:`failure_loss`), so
+    ``E >= 1`` is the paper's clip.  Its gradient is the paper's scaled by ``1 / E``: a
+    failure that the grounding calls feasible with saturated beliefs (E ~ 1e-10, where the
+    paper's gradient vanishes) still pulls on the states that would explain it.  E sums
+    products of beliefs, never differences, so float32 holds it down to ~1e-38."""
+    expected = -scores.sum(-1)
+    if end_miss is not None:
+        expected = expected + end_miss
+    per_traj = (-expected.clamp_min(1e-30).log()).clamp_min(0.0)
+    weight = (~success).to(scores.dtype)
+    return (per_traj * weight).sum(-1) / weight.sum().clamp_min(1)
+
+
 def init_final_loss(log_beliefs: torch.Tensor, lengths: torch.Tensor, final: torch.Tensor | None = None) -> torch.Tensor:
     """``L_init + L_final``: cross-entropy of the first state against mode 0 and of the
     last valid state against mode K-1.  ``log_beliefs: (H, N, T, K)``, ``lengths: (N,)``;
@@ -87,7 +102,7 @@ def initial_mode_prior(logits: torch.Tensor) -> torch.Tensor:
 
 def total_loss(log_beliefs: torch.Tensor, feasibility: torch.Tensor, mask: torch.Tensor, success: torch.Tensor,
                lengths: torch.Tensor, weights: LossWeights, dynamics: tuple | None = None,
-               failures_keep_final: bool = True) -> dict[str, torch.Tensor]:
+               failures_keep_final: bool = True, log_failures: bool = False) -> dict[str, torch.Tensor]:
     """All terms and their weighted sum, each ``(H,)``.  ``log_beliefs: (H, N, T, K)``,
     log-softmax outputs of the classifier;
     ``dynamics``: ``(deltas, predicted)`` of :func:`dynamics_loss`, when lambda_d is used.
@@ -102,7 +117,7 @@ def total_loss(log_beliefs: torch.Tensor, feasibility: torch.Tensor, mask: torch
         end_miss = 1.0 - log_beliefs[:, torch.arange(len(lengths)), lengths - 1, -1].exp()
     terms = {
         "succ": success_loss(scores, mask, success),
-        "fail": failure_loss(scores, success, end_miss),
+        "fail": (log_failure_loss if log_failures else failure_loss)(scores, success, end_miss),
         "init_final": init_final_loss(log_beliefs, lengths, None if failures_keep_final else success),
     }
     terms["total"] = (weights.success * terms["succ"] + weights.failure * terms["fail"]

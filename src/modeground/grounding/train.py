@@ -16,6 +16,8 @@ What the paper leaves open, chosen by measurement (README, "Training"):
   evaluated on points drawn uniformly from the box the training states span.
 - Mini-batches of trajectories: on a CPU the same wall time buys ~10x the updates of
   full-batch training.
+- *L_fail in log space* (``log_failures``, ``run nav``'s default, not ``TrainConfig``'s):
+  see ``losses.log_failure_loss``.
 
 State is checkpointed every ``checkpoint_every`` epochs; ``resume=True`` continues from it
 and ends with the same weights as an uninterrupted run.
@@ -59,6 +61,7 @@ class TrainConfig:
     prior_points: int = 1000
     prior_on_states: bool = False  # the prior's points: training states instead of the box they span
     failures_keep_final: bool = True  # see losses.total_loss
+    log_failures: bool = False  # L_fail in log space, see losses.log_failure_loss
     race_by: Literal["labels", "loss"] = "labels"  # what keeps a hypothesis; see Trainer._keep_best
     checkpoint_every: int = 25
     seed: int = 0
@@ -116,13 +119,14 @@ class _Batchable:
         return out.gather(1, flat).reshape(out.shape[0], *back.shape, out.shape[-1])
 
     def losses(self, model: ModeClassifier, feasibility, weights, index=slice(None),
-               dynamics: DynamicsModel | None = None, failures_keep_final: bool = True) -> dict[str, torch.Tensor]:
+               dynamics: DynamicsModel | None = None, failures_keep_final: bool = True,
+               log_failures: bool = False) -> dict[str, torch.Tensor]:
         pair = None
         if dynamics is not None:
             deltas = self.deltas[index]
             pair = (deltas, dynamics(deltas[:, :-1]))
         return total_loss(self.log_beliefs(model, index), feasibility, self.mask[index], self.success[index],
-                          self.lengths[index], weights, pair, failures_keep_final)
+                          self.lengths[index], weights, pair, failures_keep_final, log_failures)
 
 
 def distinct_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -223,7 +227,7 @@ class Trainer:
             index = order[step * self.config.batch_size:(step + 1) * self.config.batch_size]
             weights = loss_weights(self.config, self.epoch + step / steps)
             loss = self.data.losses(self.model, self.feasibility, weights, index, self.dynamics,
-                                    self.config.failures_keep_final)["total"].sum()
+                                    self.config.failures_keep_final, self.config.log_failures)["total"].sum()
             if weights.initial_mode_prior:
                 if self.config.prior_on_states:
                     pick = torch.randint(len(self.valid_states), (self.config.prior_points,), generator=self.generator)
@@ -245,7 +249,7 @@ class Trainer:
         n = len(self.data)
         for start in range(0, n, 1000):
             terms = self.data.losses(self.model, self.feasibility, self.config.weights, slice(start, start + 1000),
-                                     self.dynamics, self.config.failures_keep_final)
+                                     self.dynamics, self.config.failures_keep_final, self.config.log_failures)
             share = (min(start + 1000, n) - start) / n
             for key, value in terms.items():
                 out.setdefault(key, []).append(value.cpu().numpy() * share)
