@@ -57,7 +57,8 @@ def log_failure_loss(scores: torch.Tensor, success: torch.Tensor, end_miss: torc
     ``E >= 1`` is the paper's clip.  Its gradient is the paper's scaled by ``1 / E``: a
     failure that the grounding calls feasible with saturated beliefs (E ~ 1e-10, where the
     paper's gradient vanishes) still pulls on the states that would explain it.  E sums
-    products of beliefs, never differences, so float32 holds it down to ~1e-38."""
+    products of beliefs, never differences, so float32 holds it without cancellation; it
+    is clamped at 1e-30 (below that the failure passes no gradient, as in the paper)."""
     expected = -scores.sum(-1)
     if end_miss is not None:
         expected = expected + end_miss
