@@ -41,6 +41,24 @@ def test_end_to_end_small(tmp_path):
     assert "mode_overlap" in json.loads(run("evaluate", "--task", task, "--model", kmeans).output)
 
 
+def test_train_failure_loss_option(tmp_path):
+    task, demos, data = tmp_path / "task.json", tmp_path / "demos.npz", tmp_path / "data.npz"
+    run("nav", "new", "--modes", 3, "--seed", 1, "--out", task)
+    run("nav", "demos", "--task", task, "--n", 4, "--seed", 1, "--out", demos)
+    run("augment", "--task", task, "--demos", demos, "--n-success", 50, "--n-fail", 50, "--seed", 1, "--out", data)
+    trained = {}
+    for form in ("paper", "log"):
+        result = run("train", "--task", task, "--data", data, "--epochs", 2, "--hypotheses", 1,
+                     "--failure-loss", form, "--out", tmp_path / form)
+        assert result.exit_code == 0, result.output
+        trained[form] = json.loads(result.output)["final_losses"]["fail"]
+        config = json.loads((tmp_path / form / "train.json").read_text())["config"]
+        assert (config["log_failures"], config["weights"]["failure"]) == ((False, 1.0) if form == "paper" else (True, 0.5))
+    assert -1 <= trained["paper"] <= 0 <= trained["log"]  # the paper's term is clipped at -1, the log one at 0
+    result = run("train", "--task", task, "--data", data, "--failure-loss", "squared", "--out", tmp_path / "bad")
+    assert result.exit_code == 2 and "--failure-loss" in result.output and not (tmp_path / "bad").exists()
+
+
 def test_run_nav_writes_results_and_plots(tmp_path):
     out = tmp_path / "run"
     result = run("run", "nav", "--modes", 3, "--seed", 2, "--n-success", 300, "--n-fail", 300, "--epochs", 6,

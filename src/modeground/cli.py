@@ -101,13 +101,22 @@ def augment(task: Path = typer.Option(..., help="task file"), demos: Path = type
                       "raw_success_fraction": round(report.raw_success_fraction, 4), "generated": report.generated}))
 
 
-def _train_config(seed: int, epochs: Optional[int], hypotheses: Optional[int], base=None):
+_FAILURE_LOSS_HELP = "L_fail: 'paper' (clipped at -1, weight 1) or 'log' (max(0, -log E), weight 0.5; README)"
+
+
+def _train_config(seed: int, epochs: Optional[int], hypotheses: Optional[int], base=None,
+                  failure_loss: Optional[str] = None):
     """``base`` (default: ``TrainConfig()``, what ``modeground train`` uses) with the command's overrides."""
     from dataclasses import replace
 
     from modeground.grounding.train import TrainConfig
 
     config = replace(base or TrainConfig(), seed=seed)
+    if failure_loss is not None:
+        if failure_loss not in ("paper", "log"):
+            raise InputError(f"option '--failure-loss' is {failure_loss!r}; expected 'paper' or 'log'")
+        log = failure_loss == "log"
+        config = replace(config, log_failures=log, weights=replace(config.weights, failure=0.5 if log else 1.0))
     if epochs is not None:
         config = replace(config, epochs=epochs, race_epochs=min(config.race_epochs, epochs))
     if hypotheses is not None:
@@ -122,6 +131,7 @@ def train(task: Optional[Path] = typer.Option(None, help="nav task file; the spe
           ablation: Optional[str] = typer.Option(None, help="no_counterfactual | wrong_feasibility | no_prediction_losses | kmeans"),
           seed: int = typer.Option(0), epochs: Optional[int] = typer.Option(None, min=1, help="training epochs (default 300)"),
           hypotheses: Optional[int] = typer.Option(None, min=1, help="hypotheses raced at the start (default 8)"),
+          failure_loss: str = typer.Option("paper", help=_FAILURE_LOSS_HELP),
           resume: bool = typer.Option(False, help="continue an interrupted run in --out"),
           out: Path = typer.Option(..., help="model directory to write")) -> None:
     """Train the grounding classifier."""
@@ -139,7 +149,7 @@ def train(task: Optional[Path] = typer.Option(None, help="nav task file; the spe
         else:
             raise InputError("give '--task' (a nav task file) or '--spec' (a task spec file)")
         trajectories = TrajectorySet.load(data, require_both_labels=ablation != "no_counterfactual")
-        config = _train_config(seed, epochs, hypotheses)
+        config = _train_config(seed, epochs, hypotheses, failure_loss=failure_loss)
         with _progress("training", config.epochs) as update:
             _, summary = fit_grounding(task_spec, trajectories, config, out, ablation=ablation, resume=resume,
                                        progress=lambda e, s: update("", e))
@@ -225,6 +235,7 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
             n_success: int = typer.Option(2000, min=1, help="successful training replays"),
             n_fail: int = typer.Option(2000, min=1, help="failing training replays"),
             epochs: Optional[int] = typer.Option(None, min=1), hypotheses: Optional[int] = typer.Option(None, min=1),
+            failure_loss: str = typer.Option("log", help=_FAILURE_LOSS_HELP),
             refine_rounds: int = typer.Option(2, min=0, help="rounds of detours through the learned boundaries, "
                                                              "each followed by fine-tuning (beyond the paper; "
                                                              "0: the paper's single round)"),
@@ -246,7 +257,7 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
             raise InputError("give exactly one of '--task' and '--modes'")
         nav = _load_task(task) if task else generate_task(modes, seed)
         config = NavRunConfig(modes=nav.num_modes, seed=seed, ablations=ablations, n_success=n_success, n_fail=n_fail,
-                              train=_train_config(seed, epochs, hypotheses, nav_train_config()),
+                              train=_train_config(seed, epochs, hypotheses, nav_train_config(), failure_loss),
                               llm=LLMConfig(backend=backend, model=model, base_url=base_url),
                               policies=policies, policy=PolicyEvalConfig(episodes=episodes, seeds=policy_seeds),
                               refine=RefineConfig(rounds=refine_rounds))
