@@ -109,14 +109,11 @@ def _train_config(seed: int, epochs: Optional[int], hypotheses: Optional[int], b
     """``base`` (default: ``TrainConfig()``, what ``modeground train`` uses) with the command's overrides."""
     from dataclasses import replace
 
-    from modeground.grounding.train import TrainConfig
+    from modeground.grounding.train import TrainConfig, with_failure_loss
 
     config = replace(base or TrainConfig(), seed=seed)
     if failure_loss is not None:
-        if failure_loss not in ("paper", "log"):
-            raise InputError(f"option '--failure-loss' is {failure_loss!r}; expected 'paper' or 'log'")
-        log = failure_loss == "log"
-        config = replace(config, log_failures=log, weights=replace(config.weights, failure=0.5 if log else 1.0))
+        config = with_failure_loss(config, failure_loss)
     if epochs is not None:
         config = replace(config, epochs=epochs, race_epochs=min(config.race_epochs, epochs))
     if hypotheses is not None:

@@ -10,7 +10,7 @@ import json
 import platform
 import resource
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable, Protocol
 
@@ -26,7 +26,7 @@ from modeground.evaluate import label_accuracy, mode_miou, mode_overlap
 from modeground.grounding.ablations import ABLATIONS, ablate
 from modeground.grounding.model import ModeClassifier
 from modeground.grounding.refine import RefineConfig, boundary_points, fine_tune
-from modeground.grounding.train import TrainConfig, train_classifier
+from modeground.grounding.train import TrainConfig, train_classifier, with_failure_loss
 from modeground.io import write_json_atomic
 from modeground.llm.planner import LLMConfig, PlanResult, plan_task
 from modeground.perturb import augment
@@ -94,9 +94,7 @@ def nav_train_config() -> TrainConfig:
     1000 trajectories; the boundary-targeted rounds that follow take the rest of the
     time budget), its race of 400 updates, the success-weight ramp over 800, and L_fail
     in log space at weight 0.5 (``TrainConfig`` keeps the paper's L_fail at weight 1)."""
-    base = TrainConfig()
-    return TrainConfig(epochs=100, race_epochs=10, anneal_epochs=20, warmup_epochs=5, log_failures=True,
-                       weights=replace(base.weights, failure=0.5))
+    return with_failure_loss(TrainConfig(epochs=100, race_epochs=10, anneal_epochs=20, warmup_epochs=5), "log")
 
 
 @dataclass(frozen=True)

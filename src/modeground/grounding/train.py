@@ -71,6 +71,16 @@ class TrainConfig:
             raise ValueError(f"race_by must be 'labels' or 'loss', not {self.race_by!r}")
 
 
+FAILURE_LOSSES = {"paper": 1.0, "log": 0.5}  # each form of L_fail at its measured weight (README)
+
+
+def with_failure_loss(config: TrainConfig, form: str) -> TrainConfig:
+    """``config`` with L_fail in ``form`` ("paper" or "log", see ``losses.log_failure_loss``) at its weight."""
+    if form not in FAILURE_LOSSES:
+        raise InputError(f"option '--failure-loss' is {form!r}; expected one of {', '.join(FAILURE_LOSSES)}")
+    return replace(config, log_failures=form == "log", weights=replace(config.weights, failure=FAILURE_LOSSES[form]))
+
+
 def pick_device() -> torch.device:
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
