@@ -39,32 +39,34 @@ def success_loss(scores: torch.Tensor, mask: torch.Tensor, success: torch.Tensor
     return -(per_traj * weight).sum(-1) / weight.sum().clamp_min(1)
 
 
-def failure_loss(scores: torch.Tensor, success: torch.Tensor, end_miss: torch.Tensor | None = None) -> torch.Tensor:
-    """``L_fail = 1/N sum_{tau-} max(-1, sum_t f_t)``; with ``end_miss: (H, N)``, the belief
-    that the last state is *not* in the final mode counts as a further (negated) score:
-    a failure may also be one that never reaches the final mode."""
-    per_traj = scores.sum(-1)
-    if end_miss is not None:
-        per_traj = per_traj - end_miss
-    per_traj = per_traj.clamp_min(-1.0)
-    weight = (~success).to(scores.dtype)
+def expected_infeasibility(scores: torch.Tensor, end_miss: torch.Tensor | None = None) -> torch.Tensor:
+    """``E = -sum_t f_t`` per trajectory, ``(H, N)``: how infeasible the beliefs call it.
+    With ``end_miss: (H, N)``, the belief that the last state is *not* in the final mode
+    adds to it: a failure may also be one that never reaches the final mode."""
+    expected = -scores.sum(-1)
+    return expected if end_miss is None else expected + end_miss
+
+
+def _mean_over_failures(per_traj: torch.Tensor, success: torch.Tensor) -> torch.Tensor:
+    weight = (~success).to(per_traj.dtype)
     return (per_traj * weight).sum(-1) / weight.sum().clamp_min(1)
 
 
+def failure_loss(scores: torch.Tensor, success: torch.Tensor, end_miss: torch.Tensor | None = None) -> torch.Tensor:
+    """``L_fail = 1/N sum_{tau-} max(-1, sum_t f_t)``, i.e. ``max(-1, -E)`` with E of
+    :func:`expected_infeasibility` (``end_miss`` included there)."""
+    return _mean_over_failures((-expected_infeasibility(scores, end_miss)).clamp_min(-1.0), success)
+
+
 def log_failure_loss(scores: torch.Tensor, success: torch.Tensor, end_miss: torch.Tensor | None = None) -> torch.Tensor:
-    """L_fail in log space: ``1/N sum_{tau-} max(0, -log E)`` with ``E = -sum_t f_t`` a
-    failure's expected infeasibility (``end_miss`` added as in :func:`failure_loss`), so
-    ``E >= 1`` is the paper's clip.  Its gradient is the paper's scaled by ``1 / E``: a
+    """L_fail in log space: ``1/N sum_{tau-} max(0, -log E)``, E as in :func:`failure_loss`,
+    so ``E >= 1`` is the paper's clip.  Its gradient is the paper's scaled by ``1 / E``: a
     failure that the grounding calls feasible with saturated beliefs (E ~ 1e-10, where the
     paper's gradient vanishes) still pulls on the states that would explain it.  E sums
     products of beliefs, never differences, so float32 holds it without cancellation; it
     is clamped at 1e-30 (below that the failure passes no gradient, as in the paper)."""
-    expected = -scores.sum(-1)
-    if end_miss is not None:
-        expected = expected + end_miss
-    per_traj = (-expected.clamp_min(1e-30).log()).clamp_min(0.0)
-    weight = (~success).to(scores.dtype)
-    return (per_traj * weight).sum(-1) / weight.sum().clamp_min(1)
+    expected = expected_infeasibility(scores, end_miss)
+    return _mean_over_failures((-expected.clamp_min(1e-30).log()).clamp_min(0.0), success)
 
 
 def init_final_loss(log_beliefs: torch.Tensor, lengths: torch.Tensor, final: torch.Tensor | None = None) -> torch.Tensor:
@@ -111,7 +113,8 @@ def total_loss(log_beliefs: torch.Tensor, feasibility: torch.Tensor, mask: torch
     ``failures_keep_final``: the paper's assumption that perturbations leave the final
     state in the final mode, so L_final covers every trajectory (true of 2D navigation).
     False where a failure can end elsewhere (a dropped cube): L_final then covers the
-    successes only, and a failure may be explained by never reaching the final mode."""
+    successes only, and a failure may be explained by never reaching the final mode.
+    ``log_failures``: L_fail in log space (:func:`log_failure_loss`) instead of the paper's."""
     scores = transition_scores(log_beliefs.exp(), feasibility, mask)
     end_miss = None
     if not failures_keep_final:
