@@ -109,10 +109,12 @@ def _train_config(seed: int, epochs: Optional[int], hypotheses: Optional[int], b
     """``base`` (default: ``TrainConfig()``, what ``modeground train`` uses) with the command's overrides."""
     from dataclasses import replace
 
-    from modeground.grounding.train import TrainConfig, with_failure_loss
+    from modeground.grounding.train import FAILURE_LOSSES, TrainConfig, with_failure_loss
 
     config = replace(base or TrainConfig(), seed=seed)
     if failure_loss is not None:
+        if failure_loss not in FAILURE_LOSSES:
+            raise InputError(f"option '--failure-loss' is {failure_loss!r}; expected one of {', '.join(FAILURE_LOSSES)}")
         config = with_failure_loss(config, failure_loss)
     if epochs is not None:
         config = replace(config, epochs=epochs, race_epochs=min(config.race_epochs, epochs))

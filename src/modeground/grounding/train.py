@@ -77,7 +77,7 @@ FAILURE_LOSSES = {"paper": 1.0, "log": 0.5}  # each form of L_fail at its measur
 def with_failure_loss(config: TrainConfig, form: str) -> TrainConfig:
     """``config`` with L_fail in ``form`` ("paper" or "log", see ``losses.log_failure_loss``) at its weight."""
     if form not in FAILURE_LOSSES:
-        raise InputError(f"option '--failure-loss' is {form!r}; expected one of {', '.join(FAILURE_LOSSES)}")
+        raise ValueError(f"unknown failure loss {form!r}; expected one of {', '.join(FAILURE_LOSSES)}")
     return replace(config, log_failures=form == "log", weights=replace(config.weights, failure=FAILURE_LOSSES[form]))
 
 
