@@ -26,5 +26,5 @@ def batched_forward(x: torch.Tensor, weights: nn.ParameterList, biases: nn.Param
     for i, (w, b) in enumerate(zip(weights, biases)):
         x = torch.baddbmm(b, x, w)
         if i < last:
-            x = torch.relu(x)
+            x = torch.relu_(x)  # in place: baddbmm's output is not needed for its backward
     return x

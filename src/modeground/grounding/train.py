@@ -120,13 +120,24 @@ class _Batchable:
     def log_beliefs(self, model: ModeClassifier, index=slice(None)) -> torch.Tensor:
         """``(H, B, T, K)`` log-softmax beliefs for the trajectories ``index``, each
         distinct state evaluated (and normalised) once, then gathered back to its steps."""
-        rows, back = torch.unique(self.where[index], return_inverse=True)
+        rows, back = self._distinct_in(self.where[index])
         out = torch.log_softmax(model(self.distinct[rows]), dim=-1)
         # gather, not out[:, back]: the latter's backward accumulates in a thread-dependent
         # order on a CPU (runs of one seed drift apart); gather's scatter-add does not, and
         # costs a third of index_select's backward
         flat = back.reshape(1, -1, 1).expand(out.shape[0], -1, out.shape[-1])
         return out.gather(1, flat).reshape(out.shape[0], *back.shape, out.shape[-1])
+
+    def _distinct_in(self, where: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``where: (B, T)`` rows of ``distinct`` -> ``(rows, back)`` as ``torch.unique(where,
+        return_inverse=True)`` gives them (rows ascending), by marking instead of sorting:
+        half the time on a batch's 10^4 indices."""
+        seen = torch.zeros(len(self.distinct), dtype=torch.bool, device=where.device)
+        seen[where.reshape(-1)] = True
+        rows = seen.nonzero().squeeze(1)
+        position = torch.empty(len(self.distinct), dtype=torch.int64, device=where.device)
+        position[rows] = torch.arange(len(rows), device=where.device)
+        return rows, position[where]
 
     def losses(self, model: ModeClassifier, feasibility, weights, index=slice(None),
                dynamics: DynamicsModel | None = None, failures_keep_final: bool = True,
@@ -199,7 +210,7 @@ class Trainer:
         self.model.set_normalization(valid)
         self.low, self.high = torch.from_numpy(valid.min(0)), torch.from_numpy(valid.max(0))  # the prior's box
         self.valid_states = torch.from_numpy(valid).to(self.device) if config.prior_on_states else None
-        self.optimizer = torch.optim.Adam(self._parameters(), lr=config.lr)
+        self.optimizer = self._adam()
         self.generator = torch.Generator().manual_seed(config.seed)
         self.epoch = 0
         self.kept_head: int | None = None
@@ -207,6 +218,11 @@ class Trainer:
 
     def _parameters(self) -> list[torch.nn.Parameter]:
         return [*self.model.parameters(), *(self.dynamics.parameters() if self.dynamics is not None else ())]
+
+    def _adam(self) -> torch.optim.Adam:
+        # foreach: PyTorch picks it only for CUDA tensors, though on a CPU it computes the
+        # same values with a third of the per-step overhead
+        return torch.optim.Adam(self._parameters(), lr=self.config.lr, foreach=True)
 
     # --- the loop --------------------------------------------------------------------
 
@@ -309,7 +325,7 @@ class Trainer:
         self.model = self.model.keep_head(head).to(self.device)
         if self.dynamics is not None:
             self.dynamics = self.dynamics.keep_head(head).to(self.device)
-        self.optimizer = torch.optim.Adam(self._parameters(), lr=self.config.lr)
+        self.optimizer = self._adam()
 
     # --- resumable state (safetensors + JSON, no pickles) ------------------------------
 
