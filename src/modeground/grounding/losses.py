@@ -27,7 +27,13 @@ class LossWeights:
 
 def transition_scores(beliefs: torch.Tensor, feasibility: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """``f_{t,t+1} = b_t^T F b_{t+1}``: ``(H, N, T-1)``, zero on pairs that touch padding."""
-    scores = torch.einsum("hntk,kl,hntl->hnt", beliefs[:, :, :-1], feasibility, beliefs[:, :, 1:])
+    heads, n, steps, modes = beliefs.shape
+    # b_t F as one (H*N*(T-1), K) by (K, K) product, then the modes summed one by one:
+    # einsum's rounding (it runs the contraction as N*T batched 1 x K by K x 1 products) at
+    # two thirds of its time
+    flat = beliefs[:, :, :-1].reshape(-1, modes) @ feasibility
+    products = flat.reshape(heads, n, steps - 1, modes) * beliefs[:, :, 1:]
+    scores = sum((products[..., k] for k in range(1, modes)), products[..., 0])
     return scores * (mask[:, 1:]).to(scores.dtype)
 
 
