@@ -5,6 +5,7 @@ paper authors' released tasks.  Run on demand, not as a test:
     python benchmarks/nav_grounding.py reference --out bench/reference.json
     python benchmarks/nav_grounding.py augment
     python benchmarks/nav_grounding.py train-speed   # distinct-state batches against plain ones
+    python benchmarks/nav_grounding.py versions --baseline REV   # run nav: commit REV against the working tree
     python benchmarks/nav_grounding.py table      # the README's tables
 
 Each row is measured in this process; results are written atomically after every row,
@@ -16,8 +17,10 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -127,6 +130,31 @@ def train_speed(args) -> None:
               f"per step of 100 trajectories: {seconds['plain'] / seconds['distinct']:.2f}x")
 
 
+def versions(args) -> None:
+    """``run nav`` with commit ``--baseline``'s ``src`` and with the working tree's,
+    alternating per seed so that both see the same hour of the machine: training seconds,
+    their ratio, and whether the two give the same overlap and mIoU."""
+    root = Path(__file__).resolve().parents[1]
+    with tempfile.TemporaryDirectory() as tmp:
+        archive = subprocess.run(["git", "-C", str(root), "archive", args.baseline, "src"], check=True, capture_output=True)
+        subprocess.run(["tar", "-x", "-C", tmp], input=archive.stdout, check=True)
+        trees = {"baseline": Path(tmp) / "src", "working": root / "src"}
+        for seed in args.seeds:
+            results = {}
+            for name, src in trees.items():
+                run_dir = Path(tmp) / f"{name}_{args.modes}_{seed}"
+                env = {**os.environ, "PYTHONPATH": str(src)}
+                subprocess.run([sys.executable, "-m", "modeground", "run", "nav", "--modes", str(args.modes), "--seed",
+                                str(seed), "--out", str(run_dir)], check=True, capture_output=True, env=env)
+                results[name] = json.loads((run_dir / "results.json").read_text())
+            base, work = results["baseline"], results["working"]
+            same = all(base[k] == work[k] for k in ("mode_overlap", "mode_miou"))
+            print(f"{args.modes} modes seed {seed}: train {base['train_seconds']:.1f} s ({args.baseline}) against "
+                  f"{work['train_seconds']:.1f} s (working tree), ratio {work['train_seconds'] / base['train_seconds']:.2f}; "
+                  f"overlap / mIoU {'identical' if same else 'DIFFER'}: {work['mode_overlap']:.4f} / {work['mode_miou']:.4f}"
+                  + ("" if same else f" against {base['mode_overlap']:.4f} / {base['mode_miou']:.4f}"), flush=True)
+
+
 def table(args) -> None:
     """The README's tables, in Markdown, from the files the other commands wrote."""
     print("| task | overlap | mIoU | train s |\n|---|---|---|---|")
@@ -156,12 +184,16 @@ def main() -> None:
     r.add_argument("--out", type=Path, default=Path("bench/reference.json"))
     sub.add_parser("augment")
     sub.add_parser("train-speed")
+    v = sub.add_parser("versions")
+    v.add_argument("--baseline", required=True, help="a git revision")
+    v.add_argument("--modes", type=int, default=5)
+    v.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     t = sub.add_parser("table")
     t.add_argument("--reference", type=Path, default=Path("bench/reference.json"))
     t.add_argument("--generated", type=Path, default=Path("bench/generated.json"))
     args = parser.parse_args()
     {"generated": generated, "reference": reference, "augment": augment_speed, "train-speed": train_speed,
-     "table": table}[args.what](args)
+     "versions": versions, "table": table}[args.what](args)
 
 
 if __name__ == "__main__":
