@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import platform
 import resource
+import shutil
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -155,7 +156,7 @@ def run_nav(task: PolygonTask, config: NavRunConfig, out: str | Path, resume: bo
 
     model, summary = fit_grounding(spec, data, config.train, out / "model", resume=resume, progress=tick("train"))
     if config.refine.rounds:
-        model, summary = _refine(task, spec, demos, data, model, summary, config, out / "model", progress)
+        model, summary = _refine(task, spec, demos, data, model, summary, config, out / "model", resume, progress)
     results = {"seed": config.seed, "version": __version__, "modes": task.num_modes,
                **evaluate_grounding(task, model, spec, test),
                "train_seconds": summary["train_seconds"], "augment_seconds": augment_seconds,
@@ -192,15 +193,20 @@ def run_nav(task: PolygonTask, config: NavRunConfig, out: str | Path, resume: bo
 
 
 def _refine(task: PolygonTask, spec: TaskSpec, demos: TrajectorySet, data: TrajectorySet, model: ModeClassifier,
-            summary: dict, config: NavRunConfig, out: Path,
+            summary: dict, config: NavRunConfig, out: Path, resume: bool,
             progress: Callable[[str, int, int], None] | None) -> tuple[ModeClassifier, dict]:
     """``config.refine.rounds`` rounds of detours through the classifier's boundaries on the
     evaluation grid's points (no ground truth: only its own predictions), each followed by
     fine-tuning on every replay so far; the refined model replaces the saved one, and its
-    ``train.json`` gains the rounds.  Not resumable mid-way: a resumed run repeats them
-    (deterministically) from the first training's final state."""
-    started = time.perf_counter()
+    ``train.json`` gains the rounds.  Each finished round leaves its model and record in
+    ``out/rounds/round_N/``; ``resume`` takes those instead of repeating them (a round's
+    replays follow from the model before it and the seed, so they are drawn again), which
+    ends with the same model as an uninterrupted run."""
     xs, ys, grid = task.grid()
+    settings = json.loads(json.dumps({"refine": asdict(config.refine), "seed": config.seed,
+                                      "n_success": config.n_success, "n_fail": config.n_fail}))
+    if not resume:
+        shutil.rmtree(out / "rounds", ignore_errors=True)
     rounds = []
     for round_ in range(config.refine.rounds):
         round_started = time.perf_counter()
@@ -208,6 +214,15 @@ def _refine(task: PolygonTask, spec: TaskSpec, demos: TrajectorySet, data: Traje
         extra, report = augment(demos, task.success, task.bounds, config.n_success, config.n_fail,
                                 seed=config.seed + 20_000 + round_, near=near)
         data = TrajectorySet.concatenate([data, extra])
+        done = out / "rounds" / f"round_{round_ + 1}"
+        if (done / "round.json").is_file():
+            saved = json.loads((done / "round.json").read_text())
+            if saved["settings"] != settings:
+                raise InputError("the saved refinement rounds were made with other settings; "
+                                 "rerun without --resume or with the same settings", str(done))
+            model = ModeClassifier.load(done)
+            rounds.append(saved["record"])
+            continue
         tick = None if progress is None else (
             lambda epoch, stats, r=round_: progress(f"refine {r + 1}", epoch, config.refine.epochs))
         model, losses = fine_tune(model, data.select_features(spec.features), spec.feasibility_matrix(),
@@ -215,8 +230,10 @@ def _refine(task: PolygonTask, spec: TaskSpec, demos: TrajectorySet, data: Traje
         rounds.append({"boundary_points": len(near), "replays": len(data),
                        "raw_success_fraction": report.raw_success_fraction,
                        "seconds": time.perf_counter() - round_started, "final_losses": losses})
+        model.save(done)
+        write_json_atomic(done / "round.json", {"settings": settings, "record": rounds[-1]})
     model.save(out)
-    seconds = time.perf_counter() - started
+    seconds = sum(r["seconds"] for r in rounds)
     trained = json.loads((out / "train.json").read_text())
     write_json_atomic(out / "train.json", {**trained, "refine": {"config": asdict(config.refine), "rounds": rounds}})
     return model, {**summary, "train_seconds": summary["train_seconds"] + seconds, "refine_seconds": seconds,

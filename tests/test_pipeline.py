@@ -1,0 +1,40 @@
+import json
+import shutil
+from dataclasses import replace
+
+import pytest
+
+import modeground.pipeline as pipeline
+from modeground.envs.polygon_generator import generate_task
+from modeground.errors import InputError
+from modeground.grounding.refine import RefineConfig
+from modeground.pipeline import NavRunConfig, run_nav
+
+
+def small_nav_config() -> NavRunConfig:
+    base = NavRunConfig()
+    train = replace(base.train, hypotheses=2, race_epochs=2, epochs=4, anneal_epochs=2, warmup_epochs=1)
+    return replace(base, modes=3, seed=1, demos=4, n_success=150, n_fail=150, n_test=60, train=train,
+                   refine=RefineConfig(rounds=2, epochs=2, batch_size=100))
+
+
+def test_resumed_run_takes_the_finished_rounds(tmp_path, monkeypatch):
+    task, config = generate_task(3, 1), small_nav_config()
+    whole = run_nav(task, config, tmp_path / "whole")
+    interrupted = tmp_path / "interrupted"
+    shutil.copytree(tmp_path / "whole", interrupted)
+    shutil.rmtree(interrupted / "model" / "rounds" / "round_2")  # stopped during the second round
+    (interrupted / "results.json").unlink()
+    tuned = []
+    fine_tune = pipeline.fine_tune
+    monkeypatch.setattr(pipeline, "fine_tune", lambda *args, **kw: tuned.append(1) or fine_tune(*args, **kw))
+    resumed = run_nav(task, config, interrupted, resume=True)
+    assert len(tuned) == 1  # only the unfinished round is trained again
+    assert (resumed["mode_overlap"], resumed["mode_miou"]) == (whole["mode_overlap"], whole["mode_miou"])
+    model_bytes = [(run / "model" / "model.safetensors").read_bytes() for run in (interrupted, tmp_path / "whole")]
+    assert model_bytes[0] == model_bytes[1]
+    rounds = [json.loads((run / "model" / "train.json").read_text())["refine"]["rounds"]
+              for run in (interrupted, tmp_path / "whole")]
+    assert [r["replays"] for r in rounds[0]] == [r["replays"] for r in rounds[1]] == [600, 900]
+    with pytest.raises(InputError, match="other settings"):
+        run_nav(task, replace(config, refine=replace(config.refine, epochs=3)), interrupted, resume=True)
