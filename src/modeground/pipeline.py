@@ -202,6 +202,7 @@ def _refine(task: PolygonTask, spec: TaskSpec, demos: TrajectorySet, data: Traje
     ``out/rounds/round_N/``; ``resume`` takes those instead of repeating them (a round's
     replays follow from the model before it and the seed, so they are drawn again), which
     ends with the same model as an uninterrupted run."""
+    started = time.perf_counter()
     xs, ys, grid = task.grid()
     settings = json.loads(json.dumps({"refine": asdict(config.refine), "seed": config.seed,
                                       "n_success": config.n_success, "n_fail": config.n_fail}))
@@ -233,7 +234,7 @@ def _refine(task: PolygonTask, spec: TaskSpec, demos: TrajectorySet, data: Traje
         model.save(done)
         write_json_atomic(done / "round.json", {"settings": settings, "record": rounds[-1]})
     model.save(out)
-    seconds = sum(r["seconds"] for r in rounds)
+    seconds = time.perf_counter() - started  # this call's, as train_seconds is the resumed training's
     trained = json.loads((out / "train.json").read_text())
     write_json_atomic(out / "train.json", {**trained, "refine": {"config": asdict(config.refine), "rounds": rounds}})
     return model, {**summary, "train_seconds": summary["train_seconds"] + seconds, "refine_seconds": seconds,
