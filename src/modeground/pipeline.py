@@ -204,8 +204,8 @@ def _refine(task: PolygonTask, spec: TaskSpec, demos: TrajectorySet, data: Traje
     ends with the same model as an uninterrupted run."""
     started = time.perf_counter()
     xs, ys, grid = task.grid()
-    settings = json.loads(json.dumps({"refine": asdict(config.refine), "seed": config.seed,
-                                      "n_success": config.n_success, "n_fail": config.n_fail}))
+    settings = json.loads(json.dumps({key: value for key, value in asdict(config).items() if key in (
+        "seed", "demos", "n_success", "n_fail", "perturbation", "train", "refine")}))
     if not resume:
         shutil.rmtree(out / "rounds", ignore_errors=True)
     rounds = []
@@ -216,13 +216,10 @@ def _refine(task: PolygonTask, spec: TaskSpec, demos: TrajectorySet, data: Traje
                                 seed=config.seed + 20_000 + round_, near=near)
         data = TrajectorySet.concatenate([data, extra])
         done = out / "rounds" / f"round_{round_ + 1}"
-        if (done / "round.json").is_file():
-            saved = json.loads((done / "round.json").read_text())
-            if saved["settings"] != settings:
-                raise InputError("the saved refinement rounds were made with other settings; "
-                                 "rerun without --resume or with the same settings", str(done))
-            model = ModeClassifier.load(done)
-            rounds.append(saved["record"])
+        finished = _finished_round(done, settings)
+        if finished:
+            model, record = finished
+            rounds.append(record)
             continue
         tick = None if progress is None else (
             lambda epoch, stats, r=round_: progress(f"refine {r + 1}", epoch, config.refine.epochs))
@@ -239,6 +236,17 @@ def _refine(task: PolygonTask, spec: TaskSpec, demos: TrajectorySet, data: Traje
     write_json_atomic(out / "train.json", {**trained, "refine": {"config": asdict(config.refine), "rounds": rounds}})
     return model, {**summary, "train_seconds": summary["train_seconds"] + seconds, "refine_seconds": seconds,
                    "final_losses": rounds[-1]["final_losses"]}
+
+
+def _finished_round(directory: Path, settings: dict) -> tuple[ModeClassifier, dict] | None:
+    """The model and record a finished round left in ``directory``, or None."""
+    if not (directory / "round.json").is_file():
+        return None
+    saved = json.loads((directory / "round.json").read_text())
+    if saved["settings"] != settings:
+        raise InputError("the saved refinement rounds were made with other settings; "
+                         "rerun without --resume or with the same settings", str(directory))
+    return ModeClassifier.load(directory), saved["record"]
 
 
 def _evaluate_policies(task: PolygonTask, model, spec: TaskSpec, demos: TrajectorySet, config: NavRunConfig,
