@@ -224,6 +224,11 @@ class Trainer:
         # same values with a third of the per-step overhead
         return torch.optim.Adam(self._parameters(), lr=self.config.lr, foreach=True)
 
+    def _losses(self, weights: LossWeights, index) -> dict[str, torch.Tensor]:
+        """Every loss term, ``(H,)`` each, on the trajectories ``index`` with this run's L_fail form."""
+        return self.data.losses(self.model, self.feasibility, weights, index, self.dynamics,
+                                self.config.failures_keep_final, self.config.log_failures)
+
     # --- the loop --------------------------------------------------------------------
 
     def run(self, resume: bool = False, progress: Callable[[int, dict], None] | None = None) -> ModeClassifier:
@@ -252,8 +257,7 @@ class Trainer:
                 group["lr"] = learning_rate(self.config, self.epoch + step / steps)
             index = order[step * self.config.batch_size:(step + 1) * self.config.batch_size]
             weights = loss_weights(self.config, self.epoch + step / steps)
-            loss = self.data.losses(self.model, self.feasibility, weights, index, self.dynamics,
-                                    self.config.failures_keep_final, self.config.log_failures)["total"].sum()
+            loss = self._losses(weights, index)["total"].sum()
             if weights.initial_mode_prior:
                 if self.config.prior_on_states:
                     pick = torch.randint(len(self.valid_states), (self.config.prior_points,), generator=self.generator)
@@ -274,8 +278,7 @@ class Trainer:
         out: dict[str, list] = {}
         n = len(self.data)
         for start in range(0, n, 1000):
-            terms = self.data.losses(self.model, self.feasibility, self.config.weights, slice(start, start + 1000),
-                                     self.dynamics, self.config.failures_keep_final, self.config.log_failures)
+            terms = self._losses(self.config.weights, slice(start, start + 1000))
             share = (min(start + 1000, n) - start) / n
             for key, value in terms.items():
                 out.setdefault(key, []).append(value.cpu().numpy() * share)
