@@ -174,6 +174,14 @@ def test_boundary_points_are_the_cells_beside_another_mode():
     assert np.array_equal(boundary_points(predicted, points), points[[0, 1, 4, 5, 8, 9]])
 
 
+def test_boundary_sides_name_each_boundary_cell_and_a_neighbour_of_another_mode():
+    from modeground.grounding.refine import boundary_points, boundary_sides
+    predicted = np.array([[0, 0, 1], [0, 2, 1], [0, 0, 0]])
+    points = np.arange(9.0)[:, None]
+    assert boundary_points(predicted, points).ravel().tolist() == [1, 2, 3, 4, 5, 7, 8]
+    assert boundary_sides(predicted).tolist() == [[0, 2], [1, 0], [0, 2], [2, 0], [1, 0], [0, 2], [0, 1]]
+
+
 def test_fine_tune_starts_from_the_given_model(small_problem):
     from modeground.grounding.refine import RefineConfig, fine_tune
 

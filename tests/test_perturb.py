@@ -3,7 +3,9 @@ import pytest
 
 from modeground.envs.polygon_demos import scripted_demos
 from modeground.envs.polygon_generator import generate_task
-from modeground.perturb import augment, perturb_detour, perturb_impulse
+from modeground.grounding.refine import boundary_points, boundary_sides
+from modeground.perturb import BoundaryProbes, augment, perturb_detour, perturb_impulse, perturb_probe, probe_contexts
+from modeground.spec import TaskSpec
 
 
 @pytest.fixture(scope="module")
@@ -53,20 +55,37 @@ def test_one_class_request_rejected(setting):
         augment(demos, task.success, task.bounds, 10, 0, seed=0)
 
 
-def test_detours_near_given_points_pass_by_them(setting):
+def test_probes_take_the_place_of_detours_only(setting):
     task, demos = setting
-    target = np.array([[6.0, -6.0]])
-    rng = np.random.default_rng(2)
-
-    def closest(states):
-        return np.linalg.norm(states - target, axis=-1).min(axis=1)
-
-    steered = closest(perturb_detour(demos.states, rng, 200, task.bounds, near=target, jitter=0.0))
-    uniform = closest(perturb_detour(demos.states, rng, 200, task.bounds))
-    assert np.median(steered) < 0.5 < 2.0 < np.median(uniform)
+    probes = BoundaryProbes(np.zeros((1, 2)), np.array([[0, 1]]), np.zeros((5, 100), int), np.zeros((4, 4)))
+    with pytest.raises(ValueError, match="place of detours"):
+        augment(demos, task.success, task.bounds, 1, 1, seed=0, kind="impulse", probes=probes)
 
 
-def test_near_points_only_steer_detours(setting):
+def test_probe_contexts_on_a_chain_with_reversals():
+    feasibility = TaskSpec.chain(5, allow_reversal=True).feasibility_matrix()
+    assert probe_contexts(feasibility, 3, 4).tolist() == [2]  # 2 -> 3 -> 2 is direct, 2 -> 4 is not
+    assert probe_contexts(feasibility, 0, 1).tolist() == [2]
+    assert probe_contexts(feasibility, 0, 2).tolist() == [0, 2, 3]
+
+
+def test_probes_jump_to_a_boundary_point_from_a_context_that_decides_it(setting):
     task, demos = setting
-    with pytest.raises(ValueError, match="detours only"):
-        augment(demos, task.success, task.bounds, 1, 1, seed=0, kind="impulse", near=np.zeros((1, 2)))
+    _, _, grid = task.grid(50)
+    truth = task.true_modes(grid).reshape(50, 50)
+    feasibility = TaskSpec.chain(task.num_modes, allow_reversal=True).feasibility_matrix()
+    probes = BoundaryProbes(boundary_points(truth, grid), boundary_sides(truth),
+                            task.true_modes(demos.states), feasibility)
+    replays = perturb_probe(demos.states, np.random.default_rng(0), 300, task.bounds, probes, jitter=0.0)
+    changed = np.argwhere((replays != demos.states[:, None]).any(-1).all(0))  # (replay, step) differing from every demo
+    assert np.array_equal(changed[:, 0], np.arange(300)), "each replay leaves its demo at one step"
+    rows, steps = changed[:, 0], changed[:, 1]
+    point, context = task.true_modes(replays[rows, steps]), task.true_modes(replays[rows, steps - 1])
+    distance = np.linalg.norm(replays[rows, steps][:, None] - probes.points[None], axis=-1).min(1)
+    assert distance.max() < 1e-5
+    assert (context == task.true_modes(replays[rows, steps + 1])).all()
+    round_trip = (feasibility == 0) & (feasibility.T == 0)
+    # the label is the answer to the question the probe asks: can the point's true mode be
+    # entered from the context and left to it again?
+    assert np.array_equal(task.success(replays[rows]), round_trip[context, point])
+    assert 0.2 < task.success(replays).mean() < 0.8

@@ -21,24 +21,18 @@ Kind = Literal["detour", "impulse", "mixed"]
 KINDS = ("detour", "impulse", "mixed")
 
 
-def perturb_detour(demos: np.ndarray, rng: np.random.Generator, n: int, bounds: np.ndarray,
-                   near: np.ndarray | None = None, jitter: float = 0.15) -> np.ndarray:
+def perturb_detour(demos: np.ndarray, rng: np.random.Generator, n: int, bounds: np.ndarray) -> np.ndarray:
     """``demos: (M, T, D)`` -> ``(n, T, D)`` replays with one X-Z-Y detour each.
 
     The replay keeps the demo's clock: the steps between X and Y now follow X -> Z -> Y,
     equally spaced along it, so a short X..Y span with a far Z makes long jumps.  Such
     jumps test direct transitions between distant states, which is what pins the mode
-    boundaries of a fully actuated system (paper Fig. 3b).  Z is uniform in ``bounds``, or,
-    with ``near: (P, D)``, one of those points plus Gaussian noise of std ``jitter``."""
+    boundaries of a fully actuated system (paper Fig. 3b).  Z is uniform in ``bounds``."""
     m, t, d = demos.shape
     source = demos[rng.integers(m, size=n)]
     x = rng.integers(0, t - 2, size=n)
     y = x + 2 + (rng.random(n) * (t - 2 - x)).astype(int)  # uniform in x+2 .. T-1: a step lands inside
-    if near is None:
-        z = rng.uniform(bounds[:, 0], bounds[:, 1], size=(n, d))
-    else:
-        z = np.clip(near[rng.integers(len(near), size=n)] + rng.normal(0.0, jitter, size=(n, d)),
-                    bounds[:, 0], bounds[:, 1])
+    z = rng.uniform(bounds[:, 0], bounds[:, 1], size=(n, d))
     rows = np.arange(n)
     start, end = source[rows, x], source[rows, y]
     first, second = np.linalg.norm(z - start, axis=1), np.linalg.norm(end - z, axis=1)
@@ -51,6 +45,58 @@ def perturb_detour(demos: np.ndarray, rng: np.random.Generator, n: int, bounds: 
                     z[:, None] + from_z * (end - z)[:, None])
     inside = ((steps >= x[:, None]) & (steps <= y[:, None]))[..., None]
     return np.where(inside, path, source).astype(np.float32)
+
+
+@dataclass
+class BoundaryProbes:
+    """Where to probe a grounding: ``points: (P, D)`` on its boundaries, ``sides: (P, 2) int``
+    the two modes each separates, ``demo_modes: (M, T) int`` its segmentation of the
+    demonstrations and ``feasibility: (K, K)`` the spec's matrix (see :func:`perturb_probe`)."""
+
+    points: np.ndarray
+    sides: np.ndarray
+    demo_modes: np.ndarray
+    feasibility: np.ndarray
+
+
+def probe_contexts(feasibility: np.ndarray, a: int, b: int) -> np.ndarray:
+    """The modes c from which a jump to a point and back, c -> m -> c, is feasible for one
+    of m = a, b and not for the other: the contexts whose outcome tells a from b."""
+    round_trip = (feasibility == 0) & (feasibility.T == 0)  # (K, K): c -> m and m -> c both direct
+    return np.flatnonzero(round_trip[:, a] != round_trip[:, b])
+
+
+def perturb_probe(demos: np.ndarray, rng: np.random.Generator, n: int, bounds: np.ndarray,
+                  probes: BoundaryProbes, jitter: float = 0.15) -> np.ndarray:
+    """``demos: (M, T, D)`` -> ``(n, T, D)`` replays that jump from a demo state to a boundary
+    point and straight back.  For each replay a boundary point is drawn, then a context
+    mode c of :func:`probe_contexts` for its two modes, and a demo step X that the
+    grounding puts in c, as it does X + 2; step X + 1 becomes the point plus Gaussian noise
+    of std ``jitter`` (the rest is the demo).  Whether the replay succeeds then depends on which side of the
+    boundary the point truly lies.  Points whose contexts hold no demo step jump from a
+    step of their own modes instead."""
+    m, t, d = demos.shape
+    modes = probes.demo_modes
+    stays = np.zeros(modes.shape, dtype=bool)
+    stays[:, : t - 2] = modes[:, : t - 2] == modes[:, 2:]
+    steps = {int(c): np.argwhere(stays & (modes == c)) for c in np.unique(modes)}
+    pick = rng.integers(len(probes.points), size=n)
+    context = probes.sides[pick, rng.integers(2, size=n)]
+    pairs, inverse = np.unique(probes.sides[pick], axis=0, return_inverse=True)
+    for pair, (a, b) in enumerate(pairs):
+        useful = [c for c in probe_contexts(probes.feasibility, a, b) if c in steps]
+        rows = np.flatnonzero(inverse.ravel() == pair)
+        if useful:
+            context[rows] = np.asarray(useful)[rng.integers(len(useful), size=len(rows))]
+    demo, x = rng.integers(m, size=n), rng.integers(0, t - 2, size=n)  # for a mode no demo step holds
+    for c in np.unique(context):
+        rows = np.flatnonzero(context == c)
+        if int(c) in steps:
+            demo[rows], x[rows] = steps[int(c)][rng.integers(len(steps[int(c)]), size=len(rows))].T
+    replays = demos[demo].copy()
+    replays[np.arange(n), x + 1] = np.clip(probes.points[pick] + rng.normal(0.0, jitter, size=(n, d)),
+                                           bounds[:, 0], bounds[:, 1])
+    return replays.astype(np.float32)
 
 
 def perturb_impulse(demos: np.ndarray, rng: np.random.Generator, n: int, bounds: np.ndarray) -> np.ndarray:
@@ -78,14 +124,15 @@ class AugmentReport:
 
 def augment(demos: TrajectorySet, oracle: Callable[[np.ndarray], np.ndarray], bounds: np.ndarray,
             n_success: int, n_fail: int, seed: int, kind: Kind = "detour",
-            batch: int = 2000, near: np.ndarray | None = None) -> tuple[TrajectorySet, AugmentReport]:
+            batch: int = 2000, probes: BoundaryProbes | None = None) -> tuple[TrajectorySet, AugmentReport]:
     """Perturbs demo replays in batches until ``n_success`` successes and ``n_fail``
     failures are collected; ``oracle(states: (B, T, D)) -> (B,) bool`` labels them.
-    ``near: (P, D)``: detours through these points (see :func:`perturb_detour`)."""
+    With ``probes``, the replays are jumps to a grounding's boundaries instead (see
+    :func:`perturb_probe`)."""
     if kind not in KINDS:
         raise ValueError(f"unknown perturbation {kind!r}; expected one of {', '.join(KINDS)}")
-    if near is not None and kind != "detour":
-        raise ValueError(f"'near' points steer detours only, not {kind!r} perturbations")
+    if probes is not None and kind != "detour":
+        raise ValueError(f"boundary probes take the place of detours, not of {kind!r} perturbations")
     if n_success < 1 or n_fail < 1:
         raise ValueError(f"n_success and n_fail must be at least 1 (training needs both labels), not {n_success} and {n_fail}")
     rng = np.random.default_rng(seed)
@@ -96,8 +143,8 @@ def augment(demos: TrajectorySet, oracle: Callable[[np.ndarray], np.ndarray], bo
             half = batch // 2
             states = np.concatenate([perturb_detour(demos.states, rng, half, bounds),
                                      perturb_impulse(demos.states, rng, batch - half, bounds)])
-        elif near is not None:
-            states = perturb_detour(demos.states, rng, batch, bounds, near)
+        elif probes is not None:
+            states = perturb_probe(demos.states, rng, batch, bounds, probes)
         else:
             states = PERTURBATIONS[kind](demos.states, rng, batch, bounds)
         labels = oracle(states)

@@ -26,11 +26,11 @@ from modeground.errors import InputError
 from modeground.evaluate import label_accuracy, mode_miou, mode_overlap
 from modeground.grounding.ablations import ABLATIONS, ablate
 from modeground.grounding.model import ModeClassifier
-from modeground.grounding.refine import RefineConfig, boundary_points, fine_tune
+from modeground.grounding.refine import RefineConfig, boundary_points, boundary_sides, fine_tune
 from modeground.grounding.train import TrainConfig, train_classifier, with_failure_loss
 from modeground.io import write_json_atomic
 from modeground.llm.planner import LLMConfig, PlanResult, plan_task
-from modeground.perturb import augment
+from modeground.perturb import BoundaryProbes, augment
 from modeground.policies.evaluate import PolicyEvalConfig, evaluate_policies
 from modeground.policies.rollout import RolloutResult
 from modeground.spec import TaskSpec
@@ -91,11 +91,11 @@ def evaluate_grounding(task: PolygonTask, model: Segmenter, spec: TaskSpec,
 
 def nav_train_config() -> TrainConfig:
     """The training defaults of ``run nav``, for its 4000 replays (README, "Training, as
-    measured"): 4000 updates in 100 epochs of 40 batches (``TrainConfig`` has 6000 for
-    1000 trajectories; the boundary-targeted rounds that follow take the rest of the
-    time budget), its race of 400 updates, the success-weight ramp over 800, and L_fail
+    measured"): 1600 updates in 40 epochs of 40 batches (``TrainConfig`` has 6000 for
+    1000 trajectories; the boundary probes that follow decide the boundaries, so the first
+    round need not), its race of 400 updates, the success-weight ramp over 800, and L_fail
     in log space at weight 0.5 (``TrainConfig`` keeps the paper's L_fail at weight 1)."""
-    return with_failure_loss(TrainConfig(epochs=100, race_epochs=10, anneal_epochs=20, warmup_epochs=5), "log")
+    return with_failure_loss(TrainConfig(epochs=40, race_epochs=10, anneal_epochs=20, warmup_epochs=5), "log")
 
 
 @dataclass(frozen=True)
@@ -195,8 +195,9 @@ def run_nav(task: PolygonTask, config: NavRunConfig, out: str | Path, resume: bo
 def _refine(task: PolygonTask, spec: TaskSpec, demos: TrajectorySet, data: TrajectorySet, model: ModeClassifier,
             summary: dict, config: NavRunConfig, out: Path, resume: bool,
             progress: Callable[[str, int, int], None] | None) -> tuple[ModeClassifier, dict]:
-    """``config.refine.rounds`` rounds of detours through the classifier's boundaries on the
-    evaluation grid's points (no ground truth: only its own predictions), each followed by
+    """``config.refine.rounds`` rounds of probes of the classifier's boundaries on the
+    evaluation grid's points (no ground truth: only its own predictions and the spec's
+    feasibility; :func:`modeground.perturb.perturb_probe`), each followed by
     fine-tuning on every replay so far; the refined model replaces the saved one, and its
     ``train.json`` gains the rounds.  Each finished round leaves its model and record in
     ``out/rounds/round_N/``; ``resume`` takes those instead of repeating them (a round's
@@ -211,9 +212,11 @@ def _refine(task: PolygonTask, spec: TaskSpec, demos: TrajectorySet, data: Traje
     rounds = []
     for round_ in range(config.refine.rounds):
         round_started = time.perf_counter()
-        near = boundary_points(model.predict(grid).reshape(len(ys), len(xs)), grid)
+        predicted = model.predict(grid).reshape(len(ys), len(xs))
+        probes = BoundaryProbes(boundary_points(predicted, grid), boundary_sides(predicted),
+                                model.predict(demos.states), spec.feasibility_matrix())
         extra, report = augment(demos, task.success, task.bounds, config.n_success, config.n_fail,
-                                seed=config.seed + 20_000 + round_, near=near)
+                                seed=config.seed + 20_000 + round_, probes=probes)
         data = TrajectorySet.concatenate([data, extra])
         done = out / "rounds" / f"round_{round_ + 1}"
         finished = _finished_round(done, settings)
@@ -225,7 +228,7 @@ def _refine(task: PolygonTask, spec: TaskSpec, demos: TrajectorySet, data: Traje
             lambda epoch, stats, r=round_: progress(f"refine {r + 1}", epoch, config.refine.epochs))
         model, losses = fine_tune(model, data.select_features(spec.features), spec.feasibility_matrix(),
                                   config.train, config.refine, progress=tick)
-        rounds.append({"boundary_points": len(near), "replays": len(data),
+        rounds.append({"boundary_points": len(probes.points), "replays": len(data),
                        "raw_success_fraction": report.raw_success_fraction,
                        "seconds": time.perf_counter() - round_started, "final_losses": losses})
         model.save(done)

@@ -1,7 +1,9 @@
 """Boundary-targeted counterfactuals (beyond the paper): after training, further rounds of
-detours through the classifier's own mode boundaries, labelled by the oracle, each
-followed by fine-tuning on all replays.  Uniform detours seldom test the places where a grounding is
-wrong; these test exactly where it draws its boundaries (README, "Measured")."""
+probes of the classifier's own mode boundaries, labelled by the oracle, each followed by
+fine-tuning on all replays.  Uniform detours seldom test the places where a grounding is
+wrong; a probe jumps to a boundary point from a mode whose round trip the spec allows
+for one side of it and not the other, so its label says which side the point is on
+(``modeground.perturb.perturb_probe``; README, "Measured")."""
 
 from __future__ import annotations
 
@@ -36,6 +38,22 @@ def boundary_points(predicted: np.ndarray, points: np.ndarray) -> np.ndarray:
     edge[:, 1:] |= cols
     edge[:, :-1] |= cols
     return points[edge.ravel()]
+
+
+def boundary_sides(predicted: np.ndarray) -> np.ndarray:
+    """``predicted: (R, C) int`` -> ``(P, 2) int``: for each cell of :func:`boundary_points`,
+    in the same order, its mode and that of a 4-neighbour of another mode."""
+    other = np.full(predicted.shape, -1)
+    for axis in (0, 1):
+        for shift in (1, -1):
+            neighbour = np.roll(predicted, shift, axis=axis)
+            valid = np.ones(predicted.shape, bool)
+            index = [slice(None)] * 2
+            index[axis] = 0 if shift == 1 else -1
+            valid[tuple(index)] = False  # np.roll wraps around; the edge rows have no such neighbour
+            other = np.where((other < 0) & valid & (neighbour != predicted), neighbour, other)
+    edge = other >= 0
+    return np.stack([predicted[edge], other[edge]], axis=1)
 
 
 def fine_tune(model: ModeClassifier, data: TrajectorySet, feasibility: np.ndarray, base: TrainConfig,
