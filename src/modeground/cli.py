@@ -235,7 +235,7 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
             n_fail: int = typer.Option(2000, min=1, help="failing training replays"),
             epochs: Optional[int] = typer.Option(None, min=1), hypotheses: Optional[int] = typer.Option(None, min=1),
             failure_loss: str = typer.Option("log", help=_FAILURE_LOSS_HELP),
-            refine_rounds: int = typer.Option(2, min=0, help="rounds of detours through the learned boundaries, "
+            refine_rounds: int = typer.Option(2, min=0, help="rounds of probes of the learned boundaries, "
                                                              "each followed by fine-tuning (beyond the paper; "
                                                              "0: the paper's single round)"),
             backend: str = typer.Option("recorded", help="who writes the plan: " + _BACKEND_HELP),
