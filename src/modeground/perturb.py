@@ -72,9 +72,9 @@ def perturb_probe(demos: np.ndarray, rng: np.random.Generator, n: int, bounds: n
     point and straight back.  For each replay a boundary point is drawn, then a context
     mode c of :func:`probe_contexts` for its two modes, and a demo step X that the
     grounding puts in c, as it does X + 2; step X + 1 becomes the point plus Gaussian noise
-    of std ``jitter`` (the rest is the demo).  Whether the replay succeeds then depends on which side of the
-    boundary the point truly lies.  Points whose contexts hold no demo step jump from a
-    step of their own modes instead."""
+    of std ``jitter``, and the rest is the demo.  Whether the replay succeeds then depends
+    on which side of the boundary the point truly lies.  Points whose contexts hold no demo
+    step jump from a step of one of their own modes instead."""
     m, t, d = demos.shape
     modes = probes.demo_modes
     stays = np.zeros(modes.shape, dtype=bool)

@@ -43,15 +43,10 @@ def boundary_points(predicted: np.ndarray, points: np.ndarray) -> np.ndarray:
 def boundary_sides(predicted: np.ndarray) -> np.ndarray:
     """``predicted: (R, C) int`` -> ``(P, 2) int``: for each cell of :func:`boundary_points`,
     in the same order, its mode and that of a 4-neighbour of another mode."""
+    padded = np.pad(predicted, 1, constant_values=-1)  # -1: no neighbour beyond the grid
     other = np.full(predicted.shape, -1)
-    for axis in (0, 1):
-        for shift in (1, -1):
-            neighbour = np.roll(predicted, shift, axis=axis)
-            valid = np.ones(predicted.shape, bool)
-            index = [slice(None)] * 2
-            index[axis] = 0 if shift == 1 else -1
-            valid[tuple(index)] = False  # np.roll wraps around; the edge rows have no such neighbour
-            other = np.where((other < 0) & valid & (neighbour != predicted), neighbour, other)
+    for neighbour in (padded[:-2, 1:-1], padded[2:, 1:-1], padded[1:-1, :-2], padded[1:-1, 2:]):
+        other = np.where((other < 0) & (neighbour >= 0) & (neighbour != predicted), neighbour, other)
     edge = other >= 0
     return np.stack([predicted[edge], other[edge]], axis=1)
 
