@@ -91,11 +91,11 @@ def evaluate_grounding(task: PolygonTask, model: Segmenter, spec: TaskSpec,
 
 def nav_train_config() -> TrainConfig:
     """The training defaults of ``run nav``, for its 4000 replays (README, "Training, as
-    measured"): 1600 updates in 40 epochs of 40 batches (``TrainConfig`` has 6000 for
-    1000 trajectories; the boundary probes that follow decide the boundaries, so the first
-    round need not), its race of 400 updates, the success-weight ramp over 800, and L_fail
+    measured"): 2400 updates in 60 epochs of 40 batches (``TrainConfig`` has 6000 for
+    1000 trajectories; the boundary probes that follow decide most boundaries, but after 40
+    epochs a spill of the goal can outlast them), its race of 400 updates, the ramp over 800, and L_fail
     in log space at weight 0.5 (``TrainConfig`` keeps the paper's L_fail at weight 1)."""
-    return with_failure_loss(TrainConfig(epochs=40, race_epochs=10, anneal_epochs=20, warmup_epochs=5), "log")
+    return with_failure_loss(TrainConfig(epochs=60, race_epochs=10, anneal_epochs=20, warmup_epochs=5), "log")
 
 
 @dataclass(frozen=True)
