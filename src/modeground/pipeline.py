@@ -93,8 +93,9 @@ def nav_train_config() -> TrainConfig:
     """The training defaults of ``run nav``, for its 4000 replays (README, "Training, as
     measured"): 2400 updates in 60 epochs of 40 batches (``TrainConfig`` has 6000 for
     1000 trajectories; the boundary probes that follow decide most boundaries, but after 40
-    epochs a spill of the goal can outlast them), its race of 400 updates, the ramp over 800, and L_fail
-    in log space at weight 0.5 (``TrainConfig`` keeps the paper's L_fail at weight 1)."""
+    epochs a spill of the goal can outlast them), its race of 400 updates, the success-weight
+    ramp over 800, and L_fail in log space at weight 0.5 (``TrainConfig`` keeps the paper's
+    L_fail at weight 1)."""
     return with_failure_loss(TrainConfig(epochs=60, race_epochs=10, anneal_epochs=20, warmup_epochs=5), "log")
 
 
@@ -209,12 +210,13 @@ def _refine(task: PolygonTask, spec: TaskSpec, demos: TrajectorySet, data: Traje
         "seed", "demos", "n_success", "n_fail", "perturbation", "train", "refine")}))
     if not resume:
         shutil.rmtree(out / "rounds", ignore_errors=True)
+    feasibility = spec.feasibility_matrix()
     rounds = []
     for round_ in range(config.refine.rounds):
         round_started = time.perf_counter()
         predicted = model.predict(grid).reshape(len(ys), len(xs))
         probes = BoundaryProbes(boundary_points(predicted, grid), boundary_sides(predicted),
-                                model.predict(demos.states), spec.feasibility_matrix())
+                                model.predict(demos.states), feasibility)
         extra, report = augment(demos, task.success, task.bounds, config.n_success, config.n_fail,
                                 seed=config.seed + 20_000 + round_, probes=probes)
         data = TrajectorySet.concatenate([data, extra])
@@ -226,7 +228,7 @@ def _refine(task: PolygonTask, spec: TaskSpec, demos: TrajectorySet, data: Traje
             continue
         tick = None if progress is None else (
             lambda epoch, stats, r=round_: progress(f"refine {r + 1}", epoch, config.refine.epochs))
-        model, losses = fine_tune(model, data.select_features(spec.features), spec.feasibility_matrix(),
+        model, losses = fine_tune(model, data.select_features(spec.features), feasibility,
                                   config.train, config.refine, progress=tick)
         rounds.append({"boundary_points": len(probes.points), "replays": len(data),
                        "raw_success_fraction": report.raw_success_fraction,
