@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from modeground.evaluate import label_accuracy, mode_miou, mode_overlap, predicted_success, segment_boundaries
-from modeground.grounding.model import ClassifierConfig, ModeClassifier
+from modeground.grounding.model import ClassifierConfig, DynamicsModel, ModeClassifier
 from modeground.grounding.losses import LossWeights, initial_mode_prior
 from modeground.grounding.train import (TrainConfig, Trainer, distinct_rows, learning_rate, loss_weights,
                                        train_classifier)
@@ -19,6 +19,34 @@ def test_checkpoint_round_trip(tmp_path):
     assert torch.equal(loaded(x), model(x))
     single = model.keep_head(2)
     assert torch.equal(single(x)[0], model(x)[2])
+
+
+def test_dynamics_model_learns_a_spring_through_its_state_term():
+    # a damped spring toward x = 3, d_{t+1} = 0.9 d_t - 0.2 (x_t - 3) with d_t = x_t - x_{t-1}:
+    # the next change depends on where the state is, which no map from d_t alone can express
+    x, d = [0.0], [0.0]
+    for _ in range(40):
+        d.append(0.9 * d[-1] - 0.2 * (x[-1] - 3.0))
+        x.append(x[-1] + d[-1])
+    x, d = torch.tensor(x)[:, None], torch.tensor(d)[:, None]
+    psi = DynamicsModel(heads=2, num_modes=1, dim=1)
+    optimizer = torch.optim.Adam(psi.parameters(), lr=0.05)
+    for _ in range(1500):
+        optimizer.zero_grad()
+        predicted = psi(d[None, :-1], x[None, :-1])  # (H, 1, 40, 1, 1): d_{t+1} from d_t and x_t
+        ((predicted[:, 0, :, 0] - d[None, 1:]) ** 2).mean().backward()
+        optimizer.step()
+    with torch.no_grad():
+        predicted = psi(d[None, :-1], x[None, :-1])
+        single = psi.keep_head(1)
+        assert torch.equal(single(d[None, :-1], x[None, :-1])[0], predicted[1])
+    error = (predicted[:, 0, :, 0] - d[None, 1:]).abs().max().item()
+    # the best affine map from d_t alone (least squares) misses by far more
+    inputs = torch.cat([d[:-1], torch.ones_like(d[:-1])], dim=1)
+    best = torch.linalg.lstsq(inputs, d[1:]).solution
+    assert error < 0.01 < (inputs @ best - d[1:]).abs().max().item()
+    fixed_point = -single.bias.item() / single.state_weight.item()
+    assert fixed_point == pytest.approx(3.0, abs=0.05)
 
 
 def test_heads_are_independent():

@@ -105,25 +105,35 @@ class ModeClassifier(nn.Module):
 
 
 class DynamicsModel(nn.Module):
-    """psi of Eq. 3: per hypothesis and mode, an affine map from the state change
-    ``s_t - s_{t-1}`` to the next one, ``s_{t+1} - s_t`` (both normalised). Starts as the
-    identity (keep moving as before), so modes differ where motion changes: an object
-    that starts moving with the hand, a gripper that stops closing on it.
+    """psi of Eq. 3, per hypothesis and mode: an affine map from the state change
+    ``d = s_t - s_{t-1}`` and the state ``s = s_t`` to the next change ``s_{t+1} - s_t``
+    (all normalised), ``psi_k(d, s) = A_k d + B_k s + c_k``.
 
-    ``weight: (H, K, D, D)``, ``bias: (H, K, D)``; used in training only."""
+    The paper's psi sees ``d`` alone, which models motion that keeps going or dies away
+    but not motion headed for a place. ``B_k s + c_k = B_k (s - g_k)`` pulls toward a
+    fixed point of the mode's own (its pseudo-attractor), so modes also split where the
+    hand's target changes, as when a carried nut arrives over the peg and is lowered
+    (README, "Manipulation"). Starts as "keep moving as before" (A = I, B = 0, c = 0), so
+    modes differ where motion changes: an object that starts moving with the hand, a
+    gripper that stops closing on it.
+
+    ``weight (A): (H, K, D, D)``, ``state_weight (B): (H, K, D, D)``, ``bias (c): (H, K, D)``;
+    used in training only."""
 
     def __init__(self, heads: int, num_modes: int, dim: int):
         super().__init__()
         self.weight = nn.Parameter(torch.eye(dim).expand(heads, num_modes, dim, dim).clone())
+        self.state_weight = nn.Parameter(torch.zeros(heads, num_modes, dim, dim))
         self.bias = nn.Parameter(torch.zeros(heads, num_modes, dim))
 
-    def forward(self, deltas: torch.Tensor) -> torch.Tensor:
-        """``deltas: (N, T, D)`` -> ``(H, N, T, K, D)``."""
-        return torch.einsum("hkde,nte->hntkd", self.weight, deltas) + self.bias[:, None, None]
+    def forward(self, deltas: torch.Tensor, states: torch.Tensor) -> torch.Tensor:
+        """``deltas: (N, T, D)``, ``states: (N, T, D)`` -> ``(H, N, T, K, D)``."""
+        return (torch.einsum("hkde,nte->hntkd", self.weight, deltas)
+                + torch.einsum("hkde,nte->hntkd", self.state_weight, states) + self.bias[:, None, None])
 
     def keep_head(self, head: int) -> DynamicsModel:
         single = DynamicsModel(1, self.weight.shape[1], self.weight.shape[2])
         with torch.no_grad():
-            single.weight.copy_(self.weight[head : head + 1])
-            single.bias.copy_(self.bias[head : head + 1])
+            for name, parameter in single.named_parameters():
+                parameter.copy_(getattr(self, name)[head : head + 1])
         return single

@@ -101,18 +101,22 @@ class _Batchable:
     success: torch.Tensor  # (N,) bool
     lengths: torch.Tensor  # (N,) int64
     deltas: torch.Tensor | None = None  # (N, T-1, D) s_{t+1} - s_t over its spread, for L_dyn
+    positions: torch.Tensor | None = None  # (N, T, D) s_t standardised, psi's state input
 
     @classmethod
     def of(cls, data: TrajectorySet, device: torch.device, with_deltas: bool = False) -> _Batchable:
-        deltas = None
+        deltas = positions = None
         if with_deltas:
             raw = data.states[:, 1:] - data.states[:, :-1]
             scale = raw[data.mask[:, 1:]].std(0).clip(1e-6)
             deltas = torch.from_numpy((raw / scale).astype(np.float32)).to(device)
+            valid = data.states[data.mask]
+            standard = (data.states - valid.mean(0)) / valid.std(0).clip(1e-6)
+            positions = torch.from_numpy(standard.astype(np.float32)).to(device)
         distinct, where = distinct_rows(data.states.reshape(-1, data.states.shape[2]))
         return cls(torch.from_numpy(distinct).to(device), torch.from_numpy(where.reshape(data.states.shape[:2])).to(device),
                    torch.from_numpy(data.mask).to(device), torch.from_numpy(data.success).to(device),
-                   torch.from_numpy(data.lengths).to(device), deltas)
+                   torch.from_numpy(data.lengths).to(device), deltas, positions)
 
     def __len__(self) -> int:
         return len(self.where)
@@ -145,7 +149,8 @@ class _Batchable:
         pair = None
         if dynamics is not None:
             deltas = self.deltas[index]
-            pair = (deltas, dynamics(deltas[:, :-1]))
+            # psi at step t sees s_t - s_{t-1} and s_t, and predicts s_{t+1} - s_t
+            pair = (deltas, dynamics(deltas[:, :-1], self.positions[index][:, 1:-1]))
         return total_loss(self.log_beliefs(model, index), feasibility, self.mask[index], self.success[index],
                           self.lengths[index], weights, pair, failures_keep_final, log_failures)
 
