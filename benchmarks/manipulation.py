@@ -19,9 +19,10 @@ import sys
 import time
 from pathlib import Path
 
+from modeground.grounding.ablations import MANIPULATION_ABLATIONS
 from modeground.io import write_json_atomic
 
-METHODS = ("GLiDE", "no_dynamics", "no_prediction_losses", "no_feature_selection", "kmeans")
+METHODS = ("GLiDE", *MANIPULATION_ABLATIONS)
 
 
 def table(args) -> None:
@@ -47,14 +48,20 @@ def show(args) -> None:
     print("| Method | " + " | ".join(t.capitalize() for t in tasks) + " |")
     print("|---|" + "---|" * len(tasks))
     for method in METHODS:
-        cells = [" / ".join(f"{r['mode_accuracy'] if method == 'GLiDE' else r['ablations'][method]['mode_accuracy']:.3f}"
-                            for r in rows if r["task"] == t) for t in tasks]
+        cells = [" / ".join(_accuracy(r, method) for r in rows if r["task"] == t) for t in tasks]
         print(f"| {method} | " + " | ".join(cells) + " |")
     for r in rows:
         print(f"{r['task']} seed {r['seed']}: {r['replays']} replays in {r['replay_seconds']:.0f} s "
               f"({60 * r['replays'] / r['replay_seconds']:.1f}/min, {r['replay_success_fraction']:.0%} successful), "
               f"training {r['train_seconds']:.0f} s, whole run {r['wall_seconds']:.0f} s, "
               f"peak {r['peak_memory_mb']:.0f} MB")
+
+
+def _accuracy(row: dict, method: str) -> str:
+    """The cell of one run; "-" for an ablation its version did not have."""
+    if method == "GLiDE":
+        return f"{row['mode_accuracy']:.3f}"
+    return f"{row['ablations'][method]['mode_accuracy']:.3f}" if method in row["ablations"] else "-"
 
 
 def throughput(args) -> None:

@@ -1,3 +1,5 @@
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -49,6 +51,25 @@ def test_dynamics_model_learns_a_spring_through_its_state_term():
     assert fixed_point == pytest.approx(3.0, abs=0.05)
 
 
+def test_no_dynamics_state_ablation_trains_the_papers_psi(small_problem):
+    from dataclasses import replace
+
+    from modeground.grounding.ablations import ablate
+
+    task, _, data = small_problem
+    config = TrainConfig(hypotheses=2, weights=LossWeights(dynamics=1.0))
+    spec, data, ablated = ablate("no_dynamics_state", task.spec(), data, config)
+    assert ablated == replace(config, dynamics_sees_state=False)
+    full = Trainer(data, spec.feasibility_matrix(), config).dynamics
+    paper = Trainer(data, spec.feasibility_matrix(), ablated).dynamics
+    assert full.state_weight is not None and paper.state_weight is None
+    with torch.no_grad():
+        paper.bias.add_(1.0)
+        deltas = torch.randn(3, 5, 2)
+        assert torch.equal(paper(deltas, torch.randn(3, 5, 2)), paper(deltas, torch.zeros(3, 5, 2)))
+        assert paper.keep_head(1).state_weight is None
+
+
 def test_heads_are_independent():
     model = ModeClassifier(ClassifierConfig(2, 3, (8,), heads=2))
     x = torch.randn(5, 2)
@@ -82,9 +103,15 @@ def test_resume_matches_uninterrupted(small_problem, tmp_path):
         interrupted.epoch += 1
         if interrupted.epoch % config.checkpoint_every == 0:
             interrupted._save_state()
-    resumed = Trainer(data, feasibility, config, workdir=tmp_path).run(resume=True)
+    # the time of the earlier session counts: pretend it took 1000 s
+    state = json.loads((tmp_path / "train_state.json").read_text())
+    assert 0 < state["seconds"] < 1000
+    (tmp_path / "train_state.json").write_text(json.dumps({**state, "seconds": 1000.0}))
+    trainer = Trainer(data, feasibility, config, workdir=tmp_path)
+    resumed = trainer.run(resume=True)
     x = torch.randn(20, 2)
     assert torch.allclose(resumed(x), straight(x), atol=1e-6)
+    assert 1000 < trainer.seconds < 1000 + 60
 
 
 def test_learning_rate_schedule():
@@ -139,7 +166,7 @@ def test_resume_with_other_settings_is_refused(small_problem, tmp_path):
     task, _, data = small_problem
     config = TrainConfig(hypotheses=1, race_epochs=1, epochs=2, checkpoint_every=1)
     Trainer(data, task.spec().feasibility_matrix(), config, workdir=tmp_path).run()
-    with pytest.raises(InputError, match="other settings"):
+    with pytest.raises(InputError, match=r"other settings \(differing: lr\)"):
         Trainer(data, task.spec().feasibility_matrix(), replace(config, lr=0.5), workdir=tmp_path).run(resume=True)
 
 

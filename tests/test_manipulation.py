@@ -195,13 +195,20 @@ def test_run_robosuite_end_to_end_and_rerun(tmp_path):
     assert first.exit_code == 0, first.output
     results = json.loads((tmp_path / "run" / "results.json").read_text())
     assert 0.0 <= results["mode_accuracy"] <= 1.0
-    assert set(results["ablations"]) == {"no_dynamics", "no_prediction_losses", "no_feature_selection", "kmeans"}
+    assert set(results["ablations"]) == {"no_dynamics", "no_dynamics_state", "no_prediction_losses", "no_feature_selection", "kmeans"}
     assert results["replays"] == 4 and results["demos"] == 2
     for name in ("demos.hdf5", "replays.hdf5", "spec.json", "segmentation.png", "model/model.safetensors"):
         assert (tmp_path / "run" / name).is_file(), name
+    state = (tmp_path / "run" / "model" / "train_state.json").read_bytes()
     again = runner.invoke(app, args)  # picks up demos, replays and models
     assert again.exit_code == 0, again.output
-    assert json.loads((tmp_path / "run" / "results.json").read_text())["mode_accuracy"] == results["mode_accuracy"]
+    rerun = json.loads((tmp_path / "run" / "results.json").read_text())
+    assert rerun["mode_accuracy"] == results["mode_accuracy"]
+    assert (tmp_path / "run" / "model" / "train_state.json").read_bytes() == state  # not trained again
+    # the times and attempts of the work found done are those it took, not those of reading it back
+    for key in ("demo_seconds", "demo_attempts", "replay_seconds"):
+        assert rerun[key] == results[key] and results[key] > 0, key
+    assert rerun["train_seconds"] >= 0.5 * results["train_seconds"]
     other = runner.invoke(app, [*args[:7], "5", *args[8:]])
     assert other.exit_code == 2 and "holds 4 replays" in other.output
 

@@ -18,7 +18,7 @@ import numpy as np
 from modeground import __version__
 from modeground.envs.manipulation.dataset import episode_to_trajectory, load_episodes, to_trajectory_set
 from modeground.envs.manipulation.episode import Episode
-from modeground.envs.manipulation.generate import generate_replays
+from modeground.envs.manipulation.generate import PART_SIZE, generate_replays
 from modeground.envs.manipulation.replay import ReplayConfig
 from modeground.envs.manipulation.scripted import scripted_demo
 from modeground.envs.manipulation.sim import ManipulationSim
@@ -28,7 +28,7 @@ from modeground.evaluate import mode_accuracy
 from modeground.grounding.ablations import MANIPULATION_ABLATIONS, ablate
 from modeground.grounding.losses import LossWeights
 from modeground.grounding.train import TrainConfig
-from modeground.io import write_json_atomic
+from modeground.io import read_json, write_json_atomic
 from modeground.llm.planner import LLMConfig, plan_task
 from modeground.pipeline import _peak_memory_mb, fit_grounding
 from modeground.robomimic import write_trajectories
@@ -84,33 +84,63 @@ def plan_manipulation(task: ManipulationTask, llm: LLMConfig):
     return result
 
 
-def _demos(sim: ManipulationSim, config: ManipulationRunConfig, out: Path) -> tuple[list[Episode], int | None]:
-    """The run's demonstrations (recorded once, then read back) and the attempts they took."""
+class StageLog:
+    """What each stage of a resumable run took, kept in ``stages.json`` across sessions.
+
+    ``{stage: {"seconds": s, ...}}``. Each session adds the seconds it spent on a stage,
+    saved as it goes, so a rerun that finds the work done reports what it took then (not
+    the zero of reading it back), and a resumed stage its sessions' time together (less
+    the work an interruption lost, which was done again)."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.stages: dict[str, dict] = read_json(path) if path.is_file() else {}
+
+    def add(self, stage: str, seconds: float, **facts) -> None:
+        entry = self.stages.setdefault(stage, {"seconds": 0.0})
+        entry.update(facts, seconds=entry["seconds"] + seconds)
+        write_json_atomic(self.path, self.stages)
+
+    def get(self, stage: str, key: str = "seconds"):
+        """The recorded value, or None for work done before there was a log."""
+        return self.stages.get(stage, {}).get(key)
+
+
+def _demos(sim: ManipulationSim, config: ManipulationRunConfig, out: Path, log: StageLog) -> list[Episode]:
+    """The run's demonstrations (recorded once, then read back)."""
     path = out / "demos.hdf5"
     if path.is_file():
-        return load_episodes(sim.task, path), None
+        return load_episodes(sim.task, path)
+    started = time.perf_counter()
     demos, attempts = record_demos(sim, config.demos, config.seed)
     write_trajectories(path, [episode_to_trajectory(sim.task, d, sim.model_xml()) for d in demos], sim.env_args())
-    return demos, attempts
+    log.add("demos", time.perf_counter() - started, attempts=attempts)
+    return demos
 
 
 def _replays(sim: ManipulationSim, demos: list[Episode], config: ManipulationRunConfig, out: Path,
-             progress) -> list[Episode]:
+             log: StageLog, progress) -> list[Episode]:
     """The run's replays: read back when complete, else generated (resuming any parts)."""
     path = out / "replays.hdf5"
     if path.is_file():
         return load_episodes(sim.task, path)
-    started = time.perf_counter()
+    started = logged = time.perf_counter()
     finished: list[bool] = []
 
     def count(episode: Episode) -> None:
+        nonlocal logged
         finished.append(episode.success)
+        if len(finished) % PART_SIZE == 0:
+            log.add("replays", time.perf_counter() - logged)
+            logged = time.perf_counter()
         if progress:
             rate = len(finished) / max(time.perf_counter() - started, 1e-9)
             progress("replays", len(finished), config.replays, f"{rate:.2f} replays/s, {np.mean(finished):.0%} succeeded")
 
-    return generate_replays(sim, demos, path, config.replays, replace(config.replay, seed=config.seed),
-                            config.workers, progress=count)
+    replays = generate_replays(sim, demos, path, config.replays, replace(config.replay, seed=config.seed),
+                               config.workers, progress=count)
+    log.add("replays", time.perf_counter() - logged)
+    return replays
 
 
 def run_manipulation(config: ManipulationRunConfig, out: str | Path,
@@ -128,19 +158,17 @@ def run_manipulation(config: ManipulationRunConfig, out: str | Path,
     spec.save(out / "spec.json")
     (out / "plan_reply.txt").write_text(plan.replies[-1])
     sim = ManipulationSim(task)
-    started = time.perf_counter()
-    demos, attempts = _demos(sim, config, out)
-    demo_seconds = time.perf_counter() - started
-    replays = _replays(sim, demos, config, out, progress)
-    replay_seconds = time.perf_counter() - started - demo_seconds
+    log = StageLog(out / "stages.json")
+    demos = _demos(sim, config, out, log)
+    replays = _replays(sim, demos, config, out, log, progress)
     for name, have, want in (("demonstrations", len(demos), config.demos), ("replays", len(replays), config.replays)):
         if have != want:
             raise InputError(f"the run directory holds {have} {name}, but {want} were asked for; "
                              "use another '--out' or the same settings", str(out))
     results = {"task": task.name, "seed": config.seed, "version": __version__, "demos": len(demos),
-               "demo_attempts": attempts, "replays": len(replays),
+               "demo_attempts": log.get("demos", "attempts"), "replays": len(replays),
                "replay_success_fraction": float(np.mean([r.success for r in replays])),
-               "replay_seconds": replay_seconds, "demo_seconds": demo_seconds,
+               "replay_seconds": log.get("replays"), "demo_seconds": log.get("demos"),
                "replay_steps": int(sum(len(r) for r in replays))}
     demo_set = to_trajectory_set(task, demos)
     truth = np.full(demo_set.states.shape[:2], -1)

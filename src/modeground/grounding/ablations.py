@@ -11,7 +11,7 @@ from modeground.grounding.train import TrainConfig
 from modeground.spec import TaskSpec
 
 ABLATIONS = ("no_counterfactual", "wrong_feasibility", "no_prediction_losses", "kmeans")
-MANIPULATION_ABLATIONS = ("no_dynamics", "no_prediction_losses", "no_feature_selection", "kmeans")
+MANIPULATION_ABLATIONS = ("no_dynamics", "no_dynamics_state", "no_prediction_losses", "no_feature_selection", "kmeans")
 ALL_ABLATIONS = tuple(dict.fromkeys(ABLATIONS + MANIPULATION_ABLATIONS))
 
 
@@ -33,6 +33,8 @@ def ablate(name: str | None, spec: TaskSpec, data: TrajectorySet,
         return spec, data, replace(config, weights=weights, success_weight_start=None)
     if name == "no_dynamics":
         return spec, data, replace(config, weights=replace(config.weights, dynamics=0.0))
+    if name == "no_dynamics_state":  # the paper's psi, of the state change alone
+        return spec, data, replace(config, dynamics_sees_state=False)
     if name == "no_feature_selection":  # every available feature
         return replace(spec, features=(), goals=()), data, config
     return spec, data, config

@@ -107,7 +107,8 @@ class ModeClassifier(nn.Module):
 class DynamicsModel(nn.Module):
     """psi of Eq. 3, per hypothesis and mode: an affine map from the state change
     ``d = s_t - s_{t-1}`` and the state ``s = s_t`` to the next change ``s_{t+1} - s_t``
-    (all normalised), ``psi_k(d, s) = A_k d + B_k s + c_k``.
+    (all normalised), ``psi_k(d, s) = A_k d + B_k s + c_k``; with ``with_state=False``,
+    the paper's ``psi_k(d) = A_k d + c_k``.
 
     The paper's psi sees ``d`` alone, which models motion that keeps going or dies away
     but not motion headed for a place. ``B_k s + c_k = B_k (s - g_k)`` pulls toward a
@@ -117,22 +118,24 @@ class DynamicsModel(nn.Module):
     modes differ where motion changes: an object that starts moving with the hand, a
     gripper that stops closing on it.
 
-    ``weight (A): (H, K, D, D)``, ``state_weight (B): (H, K, D, D)``, ``bias (c): (H, K, D)``;
-    used in training only."""
+    ``weight (A): (H, K, D, D)``, ``state_weight (B): (H, K, D, D)`` or None, ``bias (c):
+    (H, K, D)``; used in training only."""
 
-    def __init__(self, heads: int, num_modes: int, dim: int):
+    def __init__(self, heads: int, num_modes: int, dim: int, with_state: bool = True):
         super().__init__()
         self.weight = nn.Parameter(torch.eye(dim).expand(heads, num_modes, dim, dim).clone())
-        self.state_weight = nn.Parameter(torch.zeros(heads, num_modes, dim, dim))
+        self.state_weight = nn.Parameter(torch.zeros(heads, num_modes, dim, dim)) if with_state else None
         self.bias = nn.Parameter(torch.zeros(heads, num_modes, dim))
 
     def forward(self, deltas: torch.Tensor, states: torch.Tensor) -> torch.Tensor:
         """``deltas: (N, T, D)``, ``states: (N, T, D)`` -> ``(H, N, T, K, D)``."""
-        return (torch.einsum("hkde,nte->hntkd", self.weight, deltas)
-                + torch.einsum("hkde,nte->hntkd", self.state_weight, states) + self.bias[:, None, None])
+        predicted = torch.einsum("hkde,nte->hntkd", self.weight, deltas)
+        if self.state_weight is not None:
+            predicted = predicted + torch.einsum("hkde,nte->hntkd", self.state_weight, states)
+        return predicted + self.bias[:, None, None]
 
     def keep_head(self, head: int) -> DynamicsModel:
-        single = DynamicsModel(1, self.weight.shape[1], self.weight.shape[2])
+        single = DynamicsModel(1, self.weight.shape[1], self.weight.shape[2], self.state_weight is not None)
         with torch.no_grad():
             for name, parameter in single.named_parameters():
                 parameter.copy_(getattr(self, name)[head : head + 1])

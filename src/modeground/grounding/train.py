@@ -62,6 +62,7 @@ class TrainConfig:
     prior_on_states: bool = False  # the prior's points: training states instead of the box they span
     failures_keep_final: bool = True  # see losses.total_loss
     log_failures: bool = False  # L_fail in log space, see losses.log_failure_loss
+    dynamics_sees_state: bool = True  # psi of the state too (False: the paper's); see DynamicsModel
     race_by: Literal["labels", "loss"] = "labels"  # what keeps a hypothesis; see Trainer._keep_best
     checkpoint_every: int = 25
     seed: int = 0
@@ -200,6 +201,8 @@ class Trainer:
 
     def __init__(self, data: TrajectorySet, feasibility: np.ndarray, config: TrainConfig,
                  workdir: str | Path | None = None, device: torch.device | None = None):
+        self.started = time.perf_counter()
+        self.seconds_before = 0.0  # spent in earlier sessions, up to the checkpoint resumed from
         self.config = config
         self.device = device or pick_device()
         self.data = _Batchable.of(data, self.device, with_deltas=config.weights.dynamics > 0)
@@ -209,7 +212,8 @@ class Trainer:
                                         hidden=config.hidden, heads=config.hypotheses,
                                         feature_names=tuple(data.feature_names))
         self.model = ModeClassifier(model_config, seed=config.seed).to(self.device)
-        self.dynamics = (DynamicsModel(config.hypotheses, feasibility.shape[0], data.states.shape[2]).to(self.device)
+        self.dynamics = (DynamicsModel(config.hypotheses, feasibility.shape[0], data.states.shape[2],
+                                       config.dynamics_sees_state).to(self.device)
                          if config.weights.dynamics > 0 else None)
         valid = data.states[data.mask]
         self.model.set_normalization(valid)
@@ -220,6 +224,11 @@ class Trainer:
         self.epoch = 0
         self.kept_head: int | None = None
         self.history: list[dict] = []
+
+    @property
+    def seconds(self) -> float:
+        """Seconds spent on the work so far, set-up included, across resumed sessions."""
+        return self.seconds_before + time.perf_counter() - self.started
 
     def _parameters(self) -> list[torch.nn.Parameter]:
         return [*self.model.parameters(), *(self.dynamics.parameters() if self.dynamics is not None else ())]
@@ -239,6 +248,7 @@ class Trainer:
     def run(self, resume: bool = False, progress: Callable[[int, dict], None] | None = None) -> ModeClassifier:
         if resume and self.workdir and (self.workdir / "train_state.json").is_file():
             self._load_state()
+        finished_before = self.epoch >= self.config.epochs and self.kept_head is not None
         while self.epoch < self.config.epochs:
             if self.epoch == self.config.race_epochs and self.kept_head is None:
                 self._keep_best()
@@ -250,6 +260,8 @@ class Trainer:
                 self._save_state()
         if self.kept_head is None:
             self._keep_best()
+        if self.workdir and not finished_before:  # a rerun finds the work done, whatever checkpoint_every is
+            self._save_state()
         return self.model
 
     def _train_epoch(self) -> dict:
@@ -349,13 +361,15 @@ class Trainer:
             save_file(tensors, str(tmp))
         write_json_atomic(self.workdir / "train_state.json", {
             "epoch": self.epoch, "kept_head": self.kept_head, "history": self.history,
-            "config": asdict(self.config), "heads": self.model.config.heads})
+            "config": asdict(self.config), "heads": self.model.config.heads, "seconds": self.seconds})
 
     def _load_state(self) -> None:
         meta = json.loads((self.workdir / "train_state.json").read_text())
-        if meta["config"] != json.loads(json.dumps(asdict(self.config))):
-            raise InputError("the saved training state was made with other settings; "
-                             "rerun without --resume or with the same settings", str(self.workdir))
+        config = json.loads(json.dumps(asdict(self.config)))
+        if meta["config"] != config:
+            differ = sorted(k for k in meta["config"].keys() | config.keys() if meta["config"].get(k) != config.get(k))
+            raise InputError(f"the saved training state was made with other settings (differing: {', '.join(differ)}); "
+                             "remove this folder to train afresh, or rerun with the same settings", str(self.workdir))
         tensors = load_file(str(self.workdir / "train_state.safetensors"))
         if meta["kept_head"] is not None:
             self._narrow_to(0)  # the saved weights are the kept head's alone
@@ -370,17 +384,18 @@ class Trainer:
         self.optimizer.load_state_dict({"state": state, "param_groups": self.optimizer.state_dict()["param_groups"]})
         self.generator.set_state(tensors["rng"])
         self.epoch, self.kept_head, self.history = meta["epoch"], meta["kept_head"], meta["history"]
+        self.seconds_before = meta.get("seconds", 0.0)  # states saved before it was recorded: unknown
 
 
 def train_classifier(data: TrajectorySet, feasibility: np.ndarray, config: TrainConfig,
                      workdir: str | Path | None = None, resume: bool = False,
                      progress: Callable[[int, dict], None] | None = None) -> tuple[ModeClassifier, dict]:
-    """Trains and returns ``(model, summary)``; ``summary`` has the seconds and final losses."""
-    started = time.perf_counter()
+    """Trains and returns ``(model, summary)``; ``summary`` has the seconds (those of
+    earlier sessions too, when resumed) and final losses."""
     trainer = Trainer(data, feasibility, config, workdir)
     model = trainer.run(resume=resume, progress=progress)
     final = {k: float(v[0]) for k, v in trainer.full_losses().items()}
-    summary = {"train_seconds": time.perf_counter() - started, "epochs": trainer.epoch,
+    summary = {"train_seconds": trainer.seconds, "epochs": trainer.epoch,
                "final_losses": final, "history": trainer.history, "device": str(trainer.device)}
     return model.cpu(), summary
 

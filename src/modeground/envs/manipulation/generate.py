@@ -30,6 +30,7 @@ from modeground.errors import InputError
 from modeground.io import read_json, write_json_atomic
 from modeground.robomimic import read_trajectories, write_trajectories
 
+PART_SIZE = 16  # replays per part file
 _worker_sim: ManipulationSim | None = None
 
 
@@ -63,7 +64,7 @@ def _fingerprint(task: ManipulationTask, paths: list[ReplayPath], count: int, co
 
 
 def generate_replays(sim: ManipulationSim, demos: list[Episode], out: str | Path, count: int,
-                     config: ReplayConfig, workers: int = 2, chunk: int = 16,
+                     config: ReplayConfig, workers: int = 2, chunk: int = PART_SIZE,
                      progress: Callable[[Episode], None] | None = None) -> list[Episode]:
     """Writes ``count`` labelled replays of ``demos`` to ``out`` (robomimic layout) and
     returns them. ``sim`` (this process's simulator of the task) gives the scene and the
