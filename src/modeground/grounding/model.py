@@ -112,11 +112,11 @@ class DynamicsModel(nn.Module):
 
     The paper's psi sees ``d`` alone, which models motion that keeps going or dies away
     but not motion headed for a place. ``B_k s + c_k = B_k (s - g_k)`` pulls toward a
-    fixed point of the mode's own (its pseudo-attractor), so modes also split where the
-    hand's target changes, as when a carried nut arrives over the peg and is lowered
-    (README, "Manipulation"). Starts as "keep moving as before" (A = I, B = 0, c = 0), so
-    modes differ where motion changes: an object that starts moving with the hand, a
-    gripper that stops closing on it.
+    fixed point of the mode's own (its pseudo-attractor), so modes can also split where
+    the hand's target changes; on Square it brings the learned contact boundary from 14
+    steps late to 2 (README, "Manipulation"). Starts as "keep moving as before" (A = I,
+    B = 0, c = 0), so modes differ where motion changes: an object that starts moving
+    with the hand, a gripper that stops closing on it.
 
     ``weight (A): (H, K, D, D)``, ``state_weight (B): (H, K, D, D)`` or None, ``bias (c):
     (H, K, D)``; used in training only."""
