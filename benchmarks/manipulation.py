@@ -73,18 +73,25 @@ def throughput(args) -> None:
 
     sim = ManipulationSim(get_task(args.task))
     demos = [scripted_demo(sim, seed) for seed in range(4)]
-    rates = {}
+    rates, steady = {}, {}
     for workers in (1, args.workers):
         out = Path(f"bench/throughput_{args.task}_{workers}.hdf5")
         out.unlink(missing_ok=True)
+        finished: list[tuple[float, int]] = []  # (when, steps) per replay, in plan order
         started = time.perf_counter()
-        episodes = generate_replays(sim, demos, out, args.replays, ReplayConfig(), workers=workers)
+        episodes = generate_replays(sim, demos, out, args.replays, ReplayConfig(), workers=workers,
+                                    progress=lambda e: finished.append((time.perf_counter(), len(e))))
         seconds = time.perf_counter() - started
         steps = sum(len(e) for e in episodes)
         rates[workers] = steps / seconds
+        # after the first `workers` replays, once every worker has started
+        later = finished[workers:]
+        steady[workers] = sum(n for _, n in later) / (finished[-1][0] - finished[workers - 1][0])
         print(f"{workers} worker(s): {args.replays} replays, {steps} steps in {seconds:.1f} s: "
-              f"{60 * args.replays / seconds:.1f} replays/min, {steps / seconds:.0f} steps/s")
-    print(f"pool / (one simulator x {args.workers}) = {rates[args.workers] / (args.workers * rates[1]):.2f}")
+              f"{60 * args.replays / seconds:.1f} replays/min, {steps / seconds:.0f} steps/s "
+              f"({steady[workers]:.0f} steps/s after the first {workers})")
+    print(f"pool / (one simulator x {args.workers}) = {rates[args.workers] / (args.workers * rates[1]):.2f}, "
+          f"start-up left out {steady[args.workers] / (args.workers * steady[1]):.2f}")
 
 
 def main() -> None:
