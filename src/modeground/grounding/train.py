@@ -256,11 +256,12 @@ class Trainer:
             self.epoch += 1
             if progress:
                 progress(self.epoch, stats)
-            if self.workdir and self.epoch % self.config.checkpoint_every == 0:
+            if self.workdir and self.epoch % self.config.checkpoint_every == 0 and self.epoch < self.config.epochs:
                 self._save_state()
         if self.kept_head is None:
             self._keep_best()
-        if self.workdir and not finished_before:  # a rerun finds the work done, whatever checkpoint_every is
+        # the last checkpoint, whatever checkpoint_every is, so that a rerun finds the work done
+        if self.workdir and not finished_before:
             self._save_state()
         return self.model
 
