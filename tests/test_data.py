@@ -20,6 +20,19 @@ def test_round_trip(tmp_path):
     assert back.feature_names == ("x", "y") and back.mask.sum() == 32
 
 
+def test_perturbations_survive_saving_subsets_selection_and_joins(tmp_path):
+    data = TrajectorySet(np.random.rand(3, 6, 2).astype(np.float32), np.array([1, 0, 1], bool), np.array([6, 4, 6]),
+                         ("x", "y"), ("", "gripper release", "gripper release"), np.array([[0, 0], [1, 4], [2, 5]]))
+    data.save(tmp_path / "d.npz")
+    back = TrajectorySet.load(tmp_path / "d.npz")
+    assert back.perturbations == data.perturbations and back.perturbed_steps.tolist() == [[0, 0], [1, 4], [2, 5]]
+    part = back.subset(back.success).select_features(["y"])
+    assert part.perturbations == ("", "gripper release") and part.perturbed_steps.tolist() == [[0, 0], [2, 5]]
+    joined = TrajectorySet.concatenate([part, TrajectorySet(part.states, part.success, part.lengths, ("y",))])
+    assert joined.perturbations == ("", "gripper release", "", "") and len(joined.perturbed_steps) == 4
+    assert not TrajectorySet(data.states, data.success).has_perturbations
+
+
 good = dict(states=np.zeros((3, 5, 2), np.float32), success=np.array([True, False, True]))
 
 
@@ -30,6 +43,11 @@ good = dict(states=np.zeros((3, 5, 2), np.float32), success=np.array([True, Fals
     (dict(states=good["states"], success=np.array([True, False])), "expected \\(3,\\)"),
     (dict(states=np.full((3, 5, 2), np.nan), success=good["success"]), "NaN or inf"),
     (dict(states=good["states"], success=good["success"], lengths=np.array([5, 9, 5])), "'lengths' must lie"),
+    (dict(good, perturbations=np.array(["", "a", ""])), "come together"),
+    (dict(good, perturbations=np.array(["", "a"]), perturbed_steps=np.zeros((2, 2), int)), "expected \\(3,\\) strings"),
+    (dict(good, perturbations=np.array(["", "a", ""]), perturbed_steps=np.zeros((3, 3), int)), "expected \\(3, 2\\)"),
+    (dict(good, perturbations=np.array(["", "a", ""]), perturbed_steps=np.array([[0, 0], [3, 6], [0, 0]])),
+     "outside 0 <= start <= stop <= length"),
 ])
 def test_bad_trajectory_files(tmp_path, arrays, message):
     path = _save(tmp_path, **arrays)

@@ -70,6 +70,40 @@ def test_no_dynamics_state_ablation_trains_the_papers_psi(small_problem):
         assert paper.keep_head(1).state_weight is None
 
 
+def test_outcome_loss_puts_the_boundary_where_releases_start_to_succeed():
+    # one path x = 0..1 and its replays, each let go at one step: those let go at x >= 0.85
+    # succeed. Every transition is feasible, so only the outcomes say where mode 1 begins
+    from modeground.data import TrajectorySet
+    from modeground.spec import TaskSpec
+
+    x = np.linspace(0, 1, 21, dtype=np.float32)
+    onsets = np.arange(1, 20)
+    data = TrajectorySet(np.repeat(x[None, :, None], len(onsets) + 1, axis=0), np.r_[True, x[onsets] >= 0.85],
+                         feature_names=("x",), perturbations=("",) + ("gripper release",) * len(onsets),
+                         perturbed_steps=np.r_[[[0, 0]], np.c_[onsets, onsets + 3]])
+    grid = np.array([[[0.75], [0.9]]], dtype=np.float32)
+    found = {}
+    for weight in (0.0, 1.0):
+        config = TrainConfig(hidden=(16,), hypotheses=2, epochs=200, race_epochs=20, anneal_epochs=20, batch_size=32,
+                             weights=LossWeights(success=1.0, failure=1.0, init_final=1.0, outcome=weight))
+        model, summary = train_classifier(data, TaskSpec.chain(2).feasibility_matrix(), config)
+        found[weight] = model.predict(grid)[0].tolist()
+        rates = summary["outcome_rates"]["gripper release"]
+    assert found[1.0] == [0, 1]
+    assert found[0.0] == [1, 1]  # init/final alone leave the boundary near the middle
+    assert rates[0] < 0.1 and rates[1] > 0.6
+
+
+def test_outcome_ablations_turn_the_loss_off():
+    from modeground.grounding.ablations import ablate
+    from modeground.spec import TaskSpec
+
+    config = TrainConfig(weights=LossWeights(success=1.0, outcome=1.0))
+    spec = TaskSpec.chain(2)
+    for name in ("no_outcome_loss", "no_prediction_losses"):
+        assert ablate(name, spec, None, config)[2].weights.outcome == 0.0
+
+
 def test_heads_are_independent():
     model = ModeClassifier(ClassifierConfig(2, 3, (8,), heads=2))
     x = torch.randn(5, 2)

@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from modeground.grounding.losses import (LossWeights, dynamics_loss, failure_loss, init_final_loss, log_failure_loss,
-                                         success_loss, total_loss, transition_scores)
+                                         outcome_loss, outcome_rates, success_loss, total_loss, transition_scores)
 from modeground.spec import TaskSpec
 
 F3 = torch.tensor(TaskSpec.chain(3).feasibility_matrix())  # [[0,0,-1],[0,0,0],[0,0,0]]
@@ -92,3 +92,31 @@ def test_dynamics_loss_prefers_the_mode_whose_model_fits():
     short = torch.tensor([[True, True, True, False, False]])
     half = torch.cat([in_mode(1)[:, :, :2], in_mode(0)[:, :, 2:]], dim=2)
     assert dynamics_loss(half, deltas, predicted, short).item() == pytest.approx(1.0)
+
+
+def test_outcome_loss_is_low_where_modes_separate_the_outcomes():
+    # four releases: two in mode 1 that failed, two in mode 2 that succeeded
+    success = torch.tensor([0.0, 0.0, 1.0, 1.0])
+    kinds = torch.ones(4, 1)
+    apart = one_hot([1, 1, 2, 2])   # (1, 4, 3): the modes split the outcomes
+    mixed = one_hot([1, 2, 1, 2])   # each mode holds one success and one failure
+    assert outcome_rates(apart, success, kinds)[0, 0].tolist() == pytest.approx([0.5, 0.01 / 2.02, 2.01 / 2.02])
+    assert outcome_loss(apart, success, kinds).item() < 0.01
+    assert outcome_loss(mixed, success, kinds).item() == pytest.approx(np.log(2), abs=1e-3)
+    # the loss pulls a failure believed half in mode 2 back into mode 1
+    belief = torch.tensor([[[0.0, 1.0, 0.0], [0.0, 0.5, 0.5], [0.0, 0.0, 1.0], [0.0, 0.0, 1.0]]], requires_grad=True)
+    outcome_loss(belief, success, kinds).backward()
+    assert belief.grad[0, 1, 2] > belief.grad[0, 1, 1]
+
+
+def test_outcome_loss_ignores_modes_where_a_kind_never_varies():
+    # every release failed (Lift): no grounding explains them better than another, so
+    # crowding them into one mode must not pay, as it would under a Beta(1, 1) prior
+    success, kinds = torch.zeros(6), torch.ones(6, 1)
+    spread, crowded = one_hot([0, 1, 1, 2, 2, 2]), one_hot([2, 2, 2, 2, 2, 2])
+    assert outcome_loss(spread, success, kinds).item() == pytest.approx(outcome_loss(crowded, success, kinds).item(),
+                                                                         abs=5e-3)
+    # two kinds keep their own rates: one always fails, the other always succeeds, same modes
+    both = outcome_loss(one_hot([1, 1, 1, 1]), torch.tensor([0.0, 0.0, 1.0, 1.0]),
+                        torch.tensor([[1.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.0, 1.0]]))
+    assert both.item() < 0.01

@@ -8,8 +8,10 @@ import h5py
 import numpy as np
 import pytest
 
+from modeground.envs.manipulation.episode import Episode
 from modeground.envs.manipulation.features import feature_matrix, pose_features, quat_multiply
 from modeground.envs.manipulation.modes import ground_truth_modes
+from modeground.envs.manipulation.replay import release_onset
 from modeground.envs.manipulation.sim import Scene
 from modeground.envs.manipulation.tasks import TASKS
 from modeground.errors import InputError
@@ -59,6 +61,31 @@ def test_ground_truth_rules_follow_events_in_order():
     modes = ground_truth_modes(TASKS["lift"], scene, contact, np.c_[np.zeros((7, 2)), z])
     # contact at step 2, above 4 cm from step 5; later events never move a mode back
     assert modes.tolist() == [0, 0, 1, 1, 1, 2, 2]
+
+
+def _toggled(gripper: list[float], **perturbation) -> Episode:
+    """An episode whose commands (the last action column) are ``gripper``, toggle included."""
+    n = len(gripper)
+    actions = np.c_[np.zeros((n, 6)), gripper].astype(np.float32)
+    return Episode(np.zeros((n, 2), np.float32), actions, np.zeros((n, 3)), np.zeros(n, bool), np.zeros((n, 3)),
+                   True, {"perturbation": perturbation})
+
+
+def test_release_onset_is_a_toggle_that_lets_go_of_a_gripped_object():
+    closed, opened = 1.0, -1.0
+    # 12 steps closed, then the toggle opens it for 5 steps (the command sent is "open")
+    held = _toggled([opened] * 3 + [closed] * 12 + [opened] * 5 + [closed] * 3,
+                    kind="gripper", toggle_start=15, toggle_steps=5)
+    assert release_onset(held) == ("gripper release", 15, 20)
+    # toggled only 6 steps after the demonstration began closing: nothing was gripped yet
+    early = _toggled([opened] * 9 + [closed] * 6 + [opened] * 5, kind="gripper", toggle_start=15, toggle_steps=8)
+    assert release_onset(early) == ("", 0, 0)
+    # a toggle that closes an open gripper, one mixed with a detour, one after the replay ended
+    assert release_onset(_toggled([opened] * 5 + [closed] * 5, kind="gripper", toggle_start=5, toggle_steps=5))[0] == ""
+    assert release_onset(_toggled([closed] * 12 + [opened] * 3, kind="detour+gripper", toggle_start=12,
+                                  toggle_steps=3))[0] == ""
+    assert release_onset(_toggled([closed] * 12, kind="gripper", toggle_start=12, toggle_steps=3))[0] == ""
+    assert release_onset(_toggled([closed] * 12)) == ("", 0, 0)  # a demonstration
 
 
 @pytest.fixture(scope="module")
@@ -115,7 +142,11 @@ def test_perturbations_change_the_outcome_as_expected(lift):
     assert replay(sim, path, Perturbation("detour", start=5, end=10, point=far), config).success
     assert replay(sim, path, Perturbation("impulse", start=5, point=far, steps=15), config).success
     opened = Perturbation("gripper", toggle_start=holding, toggle_steps=25)
-    assert not replay(sim, path, opened, config).success  # opening while holding drops the cube
+    dropped = replay(sim, path, opened, config)
+    assert not dropped.success  # opening while holding drops the cube
+    recorded = to_trajectory_set(TASKS["lift"], [demos[0], dropped])
+    assert recorded.perturbations == ("", "gripper release")
+    assert recorded.perturbed_steps[1].tolist() == [holding, holding + 25]
     assert not replay(sim, path, Perturbation("stop", start=holding - 20), config).success
 
 
@@ -195,7 +226,8 @@ def test_run_robosuite_end_to_end_and_rerun(tmp_path):
     assert first.exit_code == 0, first.output
     results = json.loads((tmp_path / "run" / "results.json").read_text())
     assert 0.0 <= results["mode_accuracy"] <= 1.0
-    assert set(results["ablations"]) == {"no_dynamics", "no_dynamics_state", "no_prediction_losses", "no_feature_selection", "kmeans"}
+    assert set(results["ablations"]) == {"no_outcome_loss", "no_dynamics", "no_dynamics_state", "no_prediction_losses",
+                                         "no_feature_selection", "kmeans"}
     assert results["replays"] == 4 and results["demos"] == 2
     for name in ("demos.hdf5", "replays.hdf5", "spec.json", "segmentation.png", "model/model.safetensors"):
         assert (tmp_path / "run" / name).is_file(), name

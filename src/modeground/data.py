@@ -14,18 +14,29 @@ from modeground.io import atomic_path
 @dataclass
 class TrajectorySet:
     """``states: (N, T, D) float32``, ``success: (N,) bool``, ``lengths: (N,) int64``
-    (valid steps per trajectory; steps past a length are padding), ``feature_names: (D,)``."""
+    (valid steps per trajectory; steps past a length are padding), ``feature_names: (D,)``.
+
+    Where a replay's perturbation is known: ``perturbations: (N,)`` its kind ("" for none
+    or unknown) and ``perturbed_steps: (N, 2) int64``, the steps ``[start, stop)`` it acted
+    on (``[0, 0)`` for none); the outcome loss (``losses.outcome_loss``) reads them."""
 
     states: np.ndarray
     success: np.ndarray
     lengths: np.ndarray | None = None
     feature_names: tuple[str, ...] = ()
+    perturbations: tuple[str, ...] = ()
+    perturbed_steps: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        n = len(self.states)
         if self.lengths is None:
-            self.lengths = np.full(len(self.states), self.states.shape[1], dtype=np.int64)
+            self.lengths = np.full(n, self.states.shape[1], dtype=np.int64)
         if not self.feature_names:
             self.feature_names = tuple(f"x{d}" for d in range(self.states.shape[2]))
+        if not self.perturbations:
+            self.perturbations = ("",) * n
+        if self.perturbed_steps is None:
+            self.perturbed_steps = np.zeros((n, 2), dtype=np.int64)
 
     def __len__(self) -> int:
         return len(self.states)
@@ -36,7 +47,13 @@ class TrajectorySet:
         return np.arange(self.states.shape[1])[None, :] < self.lengths[:, None]
 
     def subset(self, index) -> TrajectorySet:
-        return TrajectorySet(self.states[index], self.success[index], self.lengths[index], self.feature_names)
+        return TrajectorySet(self.states[index], self.success[index], self.lengths[index], self.feature_names,
+                             tuple(np.array(self.perturbations, dtype=object)[index]), self.perturbed_steps[index])
+
+    @property
+    def has_perturbations(self) -> bool:
+        """Whether any trajectory records the perturbation it was replayed with."""
+        return any(self.perturbations)
 
     def select_features(self, features: tuple[str, ...] | list[str]) -> TrajectorySet:
         """The columns of ``features``: a name selects the column of that name, or the columns
@@ -55,7 +72,7 @@ class TrajectorySet:
         if columns == list(range(self.states.shape[2])):
             return self
         return TrajectorySet(self.states[..., columns], self.success, self.lengths,
-                             tuple(self.feature_names[d] for d in columns))
+                             tuple(self.feature_names[d] for d in columns), self.perturbations, self.perturbed_steps)
 
     def save(self, path: str | Path) -> None:
         with atomic_path(path) as tmp:
@@ -66,6 +83,8 @@ class TrajectorySet:
                     success=self.success.astype(bool),
                     lengths=self.lengths.astype(np.int64),
                     feature_names=np.array(self.feature_names),
+                    **({"perturbations": np.array(self.perturbations), "perturbed_steps": self.perturbed_steps}
+                       if self.has_perturbations else {}),
                 )
 
     @classmethod
@@ -115,8 +134,9 @@ class TrajectorySet:
         names = tuple(str(x) for x in names) if names is not None else ()
         if names and len(names) != states.shape[2]:
             raise InputError(f"field 'feature_names' has {len(names)} names for D = {states.shape[2]} features", src)
-        return cls(states.astype(np.float32), success,
-                   None if lengths is None else lengths.astype(np.int64), names)
+        lengths = np.full(n, t, dtype=np.int64) if lengths is None else lengths.astype(np.int64)
+        kinds, spans = _perturbations_from(arrays, lengths, src)
+        return cls(states.astype(np.float32), success, lengths, names, kinds, spans)
 
     @staticmethod
     def concatenate(sets: list[TrajectorySet]) -> TrajectorySet:
@@ -126,4 +146,24 @@ class TrajectorySet:
             np.concatenate([s.success for s in sets]),
             np.concatenate([s.lengths for s in sets]),
             sets[0].feature_names,
+            sum((s.perturbations for s in sets), ()),
+            np.concatenate([s.perturbed_steps for s in sets]),
         )
+
+
+def _perturbations_from(arrays: dict, lengths: np.ndarray, src: str) -> tuple[tuple[str, ...], np.ndarray | None]:
+    """The optional ``perturbations (N,)`` and ``perturbed_steps (N, 2)`` of a trajectory file, checked."""
+    if "perturbations" not in arrays and "perturbed_steps" not in arrays:
+        return (), None
+    n = len(lengths)
+    kinds, spans = arrays.get("perturbations"), arrays.get("perturbed_steps")
+    if kinds is None or spans is None:
+        raise InputError("fields 'perturbations' and 'perturbed_steps' come together; the file has only one", src)
+    if kinds.shape != (n,) or kinds.dtype.kind not in "US":
+        raise InputError(f"field 'perturbations' has shape {kinds.shape} and dtype {kinds.dtype}; "
+                         f"expected ({n},) strings", src)
+    if spans.shape != (n, 2) or not np.issubdtype(spans.dtype, np.integer):
+        raise InputError(f"field 'perturbed_steps' has shape {spans.shape}; expected ({n}, 2) integers", src)
+    if (spans[:, 0] < 0).any() or (spans[:, 0] > spans[:, 1]).any() or (spans[:, 1] > lengths).any():
+        raise InputError("field 'perturbed_steps' holds a span [start, stop) outside 0 <= start <= stop <= length", src)
+    return tuple(str(k) for k in kinds), spans.astype(np.int64)

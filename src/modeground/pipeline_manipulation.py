@@ -37,13 +37,14 @@ from modeground.robomimic import write_trajectories
 def manipulation_train_config() -> TrainConfig:
     """The training defaults for manipulation (README, "Manipulation"): the dynamics loss
     (lambda_d 10) places the reach/contact boundary that no success label constrains;
-    the initial-mode prior on training states keeps unconstrained states in mode 0; a
-    failure may end outside the final mode (a dropped object); the race keeps the
-    hypothesis with the lowest training loss, dynamics included."""
+    the outcome loss places the modes where letting go succeeds; the initial-mode prior
+    on training states keeps unconstrained states in mode 0; a failure may end outside
+    the final mode (a dropped object); the race keeps the hypothesis with the lowest
+    training loss, dynamics and outcomes included."""
     return TrainConfig(epochs=200, race_epochs=30, anneal_epochs=30, batch_size=50, failures_keep_final=False,
                        prior_on_states=True, race_by="loss",
                        weights=LossWeights(success=300.0, failure=1.0, init_final=1.0, dynamics=10.0,
-                                           initial_mode_prior=0.3))
+                                           initial_mode_prior=0.3, outcome=1.0))
 
 
 @dataclass(frozen=True)

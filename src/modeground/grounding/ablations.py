@@ -11,7 +11,8 @@ from modeground.grounding.train import TrainConfig
 from modeground.spec import TaskSpec
 
 ABLATIONS = ("no_counterfactual", "wrong_feasibility", "no_prediction_losses", "kmeans")
-MANIPULATION_ABLATIONS = ("no_dynamics", "no_dynamics_state", "no_prediction_losses", "no_feature_selection", "kmeans")
+MANIPULATION_ABLATIONS = ("no_outcome_loss", "no_dynamics", "no_dynamics_state", "no_prediction_losses",
+                          "no_feature_selection", "kmeans")
 ALL_ABLATIONS = tuple(dict.fromkeys(ABLATIONS + MANIPULATION_ABLATIONS))
 
 
@@ -28,9 +29,11 @@ def ablate(name: str | None, spec: TaskSpec, data: TrajectorySet,
         return spec, data.subset(data.success), config
     if name == "wrong_feasibility":  # the plan misses one mode
         return spec.with_modes_dropped(1), data, config
-    if name == "no_prediction_losses":  # init/final cross-entropy (and dynamics, where used) only
-        weights = replace(config.weights, success=0.0, failure=0.0)
+    if name == "no_prediction_losses":  # no label at all: init/final (and dynamics, where used) only
+        weights = replace(config.weights, success=0.0, failure=0.0, outcome=0.0)
         return spec, data, replace(config, weights=weights, success_weight_start=None)
+    if name == "no_outcome_loss":  # the paper's losses: no outcome loss
+        return spec, data, replace(config, weights=replace(config.weights, outcome=0.0))
     if name == "no_dynamics":
         return spec, data, replace(config, weights=replace(config.weights, dynamics=0.0))
     if name == "no_dynamics_state":  # the paper's psi, of the state change alone

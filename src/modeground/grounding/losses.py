@@ -15,14 +15,15 @@ import torch
 @dataclass(frozen=True)
 class LossWeights:
     """lambda_s, lambda_f, lambda_i of Eq. 2 (the authors' code: 1000 / 1 / 10), lambda_d of
-    Eq. 3 (the dynamics loss, for underactuated systems) and the weight of the
-    initial-mode prior."""
+    Eq. 3 (the dynamics loss, for underactuated systems) and the weights of the
+    initial-mode prior and the outcome loss."""
 
     success: float = 1000.0
     failure: float = 1.0
     init_final: float = 10.0
     dynamics: float = 0.0
     initial_mode_prior: float = 0.0  # not in the paper: see initial_mode_prior()
+    outcome: float = 0.0  # not in the paper: see outcome_loss()
 
 
 def transition_scores(beliefs: torch.Tensor, feasibility: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -107,6 +108,38 @@ def initial_mode_prior(logits: torch.Tensor) -> torch.Tensor:
     Evaluated on points spread over the state space, it leaves states that no label
     constrains in the initial mode instead of letting a later mode spill over them."""
     return (1.0 - torch.softmax(logits, dim=-1)[..., 0]).mean(-1)
+
+
+OUTCOME_PRIOR = 0.01  # pseudo-successes (and pseudo-failures) per mode, see outcome_rates
+
+
+def outcome_rates(beliefs: torch.Tensor, success: torch.Tensor, kinds: torch.Tensor) -> torch.Tensor:
+    """``(H, G, K)``: each kind's success rate in each mode, the replays counted by their
+    belief in that mode at the perturbation's onset. ``beliefs: (H, M, K)`` at the M
+    onsets, ``success: (M,)`` float, ``kinds: (M, G)`` one-hot perturbation kinds.
+
+    ``OUTCOME_PRIOR`` only keeps an empty mode's rate defined. A real prior (Beta(1, 1))
+    rewards crowding same-outcome onsets into one mode, whose rate it biases least: on
+    Lift, where every release fails, that alone merged "lift" into "hold" (README)."""
+    hits = torch.einsum("hmk,m,mg->hgk", beliefs, success, kinds)
+    count = torch.einsum("hmk,mg->hgk", beliefs, kinds)
+    return (hits + OUTCOME_PRIOR) / (count + 2 * OUTCOME_PRIOR)
+
+
+def outcome_loss(beliefs: torch.Tensor, success: torch.Tensor, kinds: torch.Tensor) -> torch.Tensor:
+    """Cross-entropy of each perturbed replay's success label against the success rate of
+    its kind in the mode where it began, ``p_i = sum_k b_ik r_{g_i k}`` (:func:`outcome_rates`),
+    ``(H,)``; arguments as there.
+
+    Not in the paper. A mode family is where the same perturbation has the same effect:
+    letting go over the bin succeeds, letting go on the way there does not. L_succ and
+    L_fail see only which transitions a replay makes, and a released object's fall can
+    supply the transition in a few states of its own, so they leave where such a mode
+    begins open; this loss places it where the perturbations' outcomes change. Where a
+    kind's outcome is the same everywhere, it is zero whatever the modes."""
+    rates = outcome_rates(beliefs, success, kinds)
+    p = torch.einsum("hmk,mg,hgk->hm", beliefs, kinds, rates).clamp(1e-6, 1 - 1e-6)
+    return -(success * p.log() + (1 - success) * (1 - p).log()).mean(-1)
 
 
 def total_loss(log_beliefs: torch.Tensor, feasibility: torch.Tensor, mask: torch.Tensor, success: torch.Tensor,

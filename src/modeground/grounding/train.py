@@ -39,7 +39,7 @@ from safetensors.torch import load_file, save_file
 from modeground.data import TrajectorySet
 from modeground.errors import InputError
 from modeground.evaluate import predicted_success
-from modeground.grounding.losses import LossWeights, initial_mode_prior, total_loss
+from modeground.grounding.losses import LossWeights, initial_mode_prior, outcome_loss, outcome_rates, total_loss
 from modeground.grounding.model import ClassifierConfig, DynamicsModel, ModeClassifier
 from modeground.io import atomic_path, write_json_atomic
 
@@ -103,6 +103,7 @@ class _Batchable:
     lengths: torch.Tensor  # (N,) int64
     deltas: torch.Tensor | None = None  # (N, T-1, D) s_{t+1} - s_t over its spread, for L_dyn
     positions: torch.Tensor | None = None  # (N, T, D) s_t standardised, psi's state input
+    onsets: _Onsets | None = None  # the perturbed replays' onset states, for the outcome loss
 
     @classmethod
     def of(cls, data: TrajectorySet, device: torch.device, with_deltas: bool = False) -> _Batchable:
@@ -117,7 +118,7 @@ class _Batchable:
         distinct, where = distinct_rows(data.states.reshape(-1, data.states.shape[2]))
         return cls(torch.from_numpy(distinct).to(device), torch.from_numpy(where.reshape(data.states.shape[:2])).to(device),
                    torch.from_numpy(data.mask).to(device), torch.from_numpy(data.success).to(device),
-                   torch.from_numpy(data.lengths).to(device), deltas, positions)
+                   torch.from_numpy(data.lengths).to(device), deltas, positions, _Onsets.of(data, device))
 
     def __len__(self) -> int:
         return len(self.where)
@@ -154,6 +155,38 @@ class _Batchable:
             pair = (deltas, dynamics(deltas[:, :-1], self.positions[index][:, 1:-1]))
         return total_loss(self.log_beliefs(model, index), feasibility, self.mask[index], self.success[index],
                           self.lengths[index], weights, pair, failures_keep_final, log_failures)
+
+
+@dataclass
+class _Onsets:
+    """The state where each recorded perturbation began, with its replay's label and kind."""
+
+    states: torch.Tensor   # (M, D) float32
+    success: torch.Tensor  # (M,) float32
+    kinds: torch.Tensor    # (M, G) one-hot
+    names: tuple[str, ...]  # (G,) the kinds
+
+    @classmethod
+    def of(cls, data: TrajectorySet, device: torch.device) -> _Onsets | None:
+        rows = np.flatnonzero([bool(k) for k in data.perturbations])
+        if not len(rows):
+            return None
+        names = tuple(sorted({data.perturbations[i] for i in rows}))
+        kinds = np.eye(len(names), dtype=np.float32)[[names.index(data.perturbations[i]) for i in rows]]
+        states = data.states[rows, data.perturbed_steps[rows, 0]]
+        return cls(torch.from_numpy(states).to(device), torch.from_numpy(data.success[rows].astype(np.float32)).to(device),
+                   torch.from_numpy(kinds).to(device), names)
+
+    def beliefs(self, model: ModeClassifier) -> torch.Tensor:
+        return torch.softmax(model(self.states), dim=-1)
+
+    def loss(self, model: ModeClassifier) -> torch.Tensor:
+        return outcome_loss(self.beliefs(model), self.success, self.kinds)
+
+    def rates(self, model: ModeClassifier) -> dict[str, list[float]]:
+        """Each kind's success rate per mode, the first hypothesis's."""
+        rates = outcome_rates(self.beliefs(model), self.success, self.kinds)[0]
+        return {name: [round(float(r), 4) for r in row] for name, row in zip(self.names, rates)}
 
 
 def distinct_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -276,6 +309,8 @@ class Trainer:
             index = order[step * self.config.batch_size:(step + 1) * self.config.batch_size]
             weights = loss_weights(self.config, self.epoch + step / steps)
             loss = self._losses(weights, index)["total"].sum()
+            if self._uses_outcomes(weights):
+                loss = loss + weights.outcome * self.data.onsets.loss(self.model).sum()
             if weights.initial_mode_prior:
                 if self.config.prior_on_states:
                     pick = torch.randint(len(self.valid_states), (self.config.prior_points,), generator=self.generator)
@@ -300,7 +335,15 @@ class Trainer:
             share = (min(start + 1000, n) - start) / n
             for key, value in terms.items():
                 out.setdefault(key, []).append(value.cpu().numpy() * share)
-        return {k: np.sum(v, axis=0) for k, v in out.items()}
+        total = {k: np.sum(v, axis=0) for k, v in out.items()}
+        if self._uses_outcomes(self.config.weights):
+            total["outcome"] = self.data.onsets.loss(self.model).cpu().numpy()
+            total["total"] = total["total"] + self.config.weights.outcome * total["outcome"]
+        return total
+
+    def _uses_outcomes(self, weights: LossWeights) -> bool:
+        """Whether the outcome loss is on: weighted, with perturbations recorded to learn from."""
+        return bool(weights.outcome) and self.data.onsets is not None
 
     @torch.no_grad()
     def label_accuracy(self) -> np.ndarray:
@@ -398,5 +441,8 @@ def train_classifier(data: TrajectorySet, feasibility: np.ndarray, config: Train
     final = {k: float(v[0]) for k, v in trainer.full_losses().items()}
     summary = {"train_seconds": trainer.seconds, "epochs": trainer.epoch,
                "final_losses": final, "history": trainer.history, "device": str(trainer.device)}
+    if trainer.data.onsets is not None:
+        with torch.no_grad():
+            summary["outcome_rates"] = trainer.data.onsets.rates(trainer.model)
     return model.cpu(), summary
 

@@ -8,6 +8,7 @@ import numpy as np
 
 from modeground.data import TrajectorySet
 from modeground.envs.manipulation.episode import Episode
+from modeground.envs.manipulation.replay import release_onset
 from modeground.envs.manipulation.tasks import ManipulationTask
 from modeground.errors import InputError
 from modeground.robomimic import Trajectory, read_trajectories
@@ -61,11 +62,14 @@ def load_episodes(task: ManipulationTask, path: str | Path, sim=None) -> list[Ep
 
 
 def to_trajectory_set(task: ManipulationTask, episodes: list[Episode]) -> TrajectorySet:
-    """Pads to the longest episode by repeating each last row; ``lengths`` marks the real steps."""
+    """Pads to the longest episode by repeating each last row; ``lengths`` marks the real
+    steps; a gripper release's onset is recorded (:func:`replay.release_onset`)."""
     lengths = np.array([len(e) for e in episodes], dtype=np.int64)
     states = np.zeros((len(episodes), lengths.max(), len(task.feature_names)), dtype=np.float32)
     for i, episode in enumerate(episodes):
         states[i, :len(episode)] = episode.features
         states[i, len(episode):] = episode.features[-1]
     success = np.array([e.success for e in episodes], dtype=bool)
-    return TrajectorySet(states, success, lengths, task.feature_names)
+    onsets = [release_onset(e) for e in episodes]
+    return TrajectorySet(states, success, lengths, task.feature_names, tuple(kind for kind, _, _ in onsets),
+                         np.array([span for _, *span in onsets], dtype=np.int64).reshape(-1, 2))

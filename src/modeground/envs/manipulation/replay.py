@@ -29,6 +29,7 @@ from modeground.envs.manipulation.episode import Episode, EpisodeRecorder
 from modeground.envs.manipulation.sim import ManipulationSim
 
 KINDS = ("none", "detour", "impulse", "gripper", "detour+gripper", "stop")
+GRIPPER_TRAVEL_STEPS = 10  # the command moves the fingers 0.2 per step: fully open to closed
 
 
 @dataclass(frozen=True)
@@ -182,3 +183,22 @@ def replay(sim: ManipulationSim, path: Path, perturbation: Perturbation, config:
         recorder.step(pose_action(poses["eef_pos"], quat_to_matrix(poses["eef_quat"]), target, rot, gripper))
         settle += tracker.done
     return recorder.finish(perturbation=perturbation.to_dict())
+
+
+def release_onset(episode: Episode) -> tuple[str, int, int]:
+    """A replay's gripper toggle as the outcome loss reads it: ``("gripper release", start,
+    stop)`` when it opened a gripper that the demonstration had held closed for at least
+    ``GRIPPER_TRAVEL_STEPS`` (so the object was gripped, and the toggle let go of it);
+    ``("", 0, 0)`` for any other replay.
+
+    Left out: toggles that begin by closing an open gripper, or open one still closing:
+    what decides them is where their span ends (a grasp delayed past the moment the
+    demonstration lifts), not where they begin; and detours mixed with a toggle."""
+    p = episode.attrs.get("perturbation") or {}
+    start = p.get("toggle_start", -1)
+    if p.get("kind") != "gripper" or not 0 <= start < len(episode) or episode.actions[start, -1] >= 0:
+        return "", 0, 0
+    closed_before = episode.actions[max(0, start - GRIPPER_TRAVEL_STEPS):start, -1] > 0  # untoggled commands
+    if len(closed_before) < GRIPPER_TRAVEL_STEPS or not closed_before.all():
+        return "", 0, 0
+    return "gripper release", start, min(start + p["toggle_steps"], len(episode))
