@@ -48,6 +48,8 @@ good = dict(states=np.zeros((3, 5, 2), np.float32), success=np.array([True, Fals
     (dict(good, perturbations=np.array(["", "a", ""]), perturbed_steps=np.zeros((3, 3), int)), "expected \\(3, 2\\)"),
     (dict(good, perturbations=np.array(["", "a", ""]), perturbed_steps=np.array([[0, 0], [3, 6], [0, 0]])),
      "outside 0 <= start <= stop <= length"),
+    (dict(good, perturbations=np.array(["", "a", ""]), perturbed_steps=np.array([[0, 0], [5, 5], [0, 0]])),
+     "starts past its trajectory's end"),
 ])
 def test_bad_trajectory_files(tmp_path, arrays, message):
     path = _save(tmp_path, **arrays)

@@ -164,6 +164,9 @@ def _perturbations_from(arrays: dict, lengths: np.ndarray, src: str) -> tuple[tu
                          f"expected ({n},) strings", src)
     if spans.shape != (n, 2) or not np.issubdtype(spans.dtype, np.integer):
         raise InputError(f"field 'perturbed_steps' has shape {spans.shape}; expected ({n}, 2) integers", src)
-    if (spans[:, 0] < 0).any() or (spans[:, 0] > spans[:, 1]).any() or (spans[:, 1] > lengths).any():
-        raise InputError("field 'perturbed_steps' holds a span [start, stop) outside 0 <= start <= stop <= length", src)
+    named = kinds != ""
+    if (spans[:, 0] < 0).any() or (spans[:, 0] > spans[:, 1]).any() or (spans[:, 1] > lengths).any() \
+            or (spans[named, 0] >= lengths[named]).any():
+        raise InputError("field 'perturbed_steps' holds a span [start, stop) outside 0 <= start <= stop <= length "
+                         "(or one whose perturbation starts past its trajectory's end)", src)
     return tuple(str(k) for k in kinds), spans.astype(np.int64)
