@@ -31,6 +31,9 @@ def test_perturbations_survive_saving_subsets_selection_and_joins(tmp_path):
     joined = TrajectorySet.concatenate([part, TrajectorySet(part.states, part.success, part.lengths, ("y",))])
     assert joined.perturbations == ("", "gripper release", "", "") and len(joined.perturbed_steps) == 4
     assert not TrajectorySet(data.states, data.success).has_perturbations
+    with pytest.raises(ValueError, match="starting inside its trajectory"):
+        TrajectorySet(data.states, data.success, data.lengths, perturbations=("", "a", ""),
+                      perturbed_steps=np.array([[0, 0], [4, 5], [0, 0]]))
 
 
 good = dict(states=np.zeros((3, 5, 2), np.float32), success=np.array([True, False, True]))

@@ -37,6 +37,12 @@ class TrajectorySet:
             self.perturbations = ("",) * n
         if self.perturbed_steps is None:
             self.perturbed_steps = np.zeros((n, 2), dtype=np.int64)
+        named = np.array([bool(k) for k in self.perturbations], dtype=bool)
+        if len(self.perturbations) != n or self.perturbed_steps.shape != (n, 2) \
+                or (self.perturbed_steps[named, 0] >= self.lengths[named]).any():
+            raise ValueError(f"perturbations ({len(self.perturbations)},) and perturbed_steps "
+                             f"{self.perturbed_steps.shape} must be ({n},) and ({n}, 2), each recorded "
+                             "perturbation starting inside its trajectory")
 
     def __len__(self) -> int:
         return len(self.states)
