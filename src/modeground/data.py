@@ -37,12 +37,18 @@ class TrajectorySet:
             self.perturbations = ("",) * n
         if self.perturbed_steps is None:
             self.perturbed_steps = np.zeros((n, 2), dtype=np.int64)
-        named = np.array([bool(k) for k in self.perturbations], dtype=bool)
-        if len(self.perturbations) != n or self.perturbed_steps.shape != (n, 2) \
-                or (self.perturbed_steps[named, 0] >= self.lengths[named]).any():
-            raise ValueError(f"perturbations ({len(self.perturbations)},) and perturbed_steps "
-                             f"{self.perturbed_steps.shape} must be ({n},) and ({n}, 2), each recorded "
-                             "perturbation starting inside its trajectory")
+        self._check_perturbations()
+
+    def _check_perturbations(self) -> None:
+        n, spans = len(self.states), self.perturbed_steps
+        if len(self.perturbations) != n:
+            raise ValueError(f"'perturbations' has {len(self.perturbations)} entries; expected {n}, one per trajectory")
+        if spans.shape != (n, 2):
+            raise ValueError(f"'perturbed_steps' has shape {spans.shape}; expected ({n}, 2) [start, stop) rows")
+        perturbed = self.perturbed
+        if (spans[perturbed, 0] >= self.lengths[perturbed]).any():
+            raise ValueError("'perturbed_steps' holds a perturbation that starts past its trajectory's end "
+                             "(expected each recorded perturbation starting inside its trajectory)")
 
     def __len__(self) -> int:
         return len(self.states)
@@ -57,9 +63,13 @@ class TrajectorySet:
                              tuple(np.array(self.perturbations, dtype=object)[index]), self.perturbed_steps[index])
 
     @property
+    def perturbed(self) -> np.ndarray:
+        """``(N,) bool``: which trajectories record the perturbation they were replayed with."""
+        return np.array([bool(kind) for kind in self.perturbations], dtype=bool)
+
+    @property
     def has_perturbations(self) -> bool:
-        """Whether any trajectory records the perturbation it was replayed with."""
-        return any(self.perturbations)
+        return bool(self.perturbed.any())
 
     def select_features(self, features: tuple[str, ...] | list[str]) -> TrajectorySet:
         """The columns of ``features``: a name selects the column of that name, or the columns
@@ -142,7 +152,10 @@ class TrajectorySet:
             raise InputError(f"field 'feature_names' has {len(names)} names for D = {states.shape[2]} features", src)
         lengths = np.full(n, t, dtype=np.int64) if lengths is None else lengths.astype(np.int64)
         kinds, spans = _perturbations_from(arrays, lengths, src)
-        return cls(states.astype(np.float32), success, lengths, names, kinds, spans)
+        try:
+            return cls(states.astype(np.float32), success, lengths, names, kinds, spans)
+        except ValueError as err:  # the recorded perturbations, checked where any set is made
+            raise InputError(f"field {err}", src) from None
 
     @staticmethod
     def concatenate(sets: list[TrajectorySet]) -> TrajectorySet:
@@ -158,7 +171,9 @@ class TrajectorySet:
 
 
 def _perturbations_from(arrays: dict, lengths: np.ndarray, src: str) -> tuple[tuple[str, ...], np.ndarray | None]:
-    """The optional ``perturbations (N,)`` and ``perturbed_steps (N, 2)`` of a trajectory file, checked."""
+    """The optional ``perturbations (N,)`` and ``perturbed_steps (N, 2)`` of a trajectory file,
+    checked (``TrajectorySet`` itself checks that each recorded perturbation starts inside
+    its trajectory)."""
     if "perturbations" not in arrays and "perturbed_steps" not in arrays:
         return (), None
     n = len(lengths)
@@ -170,9 +185,6 @@ def _perturbations_from(arrays: dict, lengths: np.ndarray, src: str) -> tuple[tu
                          f"expected ({n},) strings", src)
     if spans.shape != (n, 2) or not np.issubdtype(spans.dtype, np.integer):
         raise InputError(f"field 'perturbed_steps' has shape {spans.shape}; expected ({n}, 2) integers", src)
-    named = kinds != ""
-    if (spans[:, 0] < 0).any() or (spans[:, 0] > spans[:, 1]).any() or (spans[:, 1] > lengths).any() \
-            or (spans[named, 0] >= lengths[named]).any():
-        raise InputError("field 'perturbed_steps' holds a span [start, stop) outside 0 <= start <= stop <= length "
-                         "(or one whose perturbation starts past its trajectory's end)", src)
+    if (spans[:, 0] < 0).any() or (spans[:, 0] > spans[:, 1]).any() or (spans[:, 1] > lengths).any():
+        raise InputError("field 'perturbed_steps' holds a span [start, stop) outside 0 <= start <= stop <= length", src)
     return tuple(str(k) for k in kinds), spans.astype(np.int64)

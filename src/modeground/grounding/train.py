@@ -168,7 +168,7 @@ class _Onsets:
 
     @classmethod
     def of(cls, data: TrajectorySet, device: torch.device) -> _Onsets | None:
-        rows = np.flatnonzero([bool(k) for k in data.perturbations])
+        rows = np.flatnonzero(data.perturbed)
         if not len(rows):
             return None
         names = tuple(sorted({data.perturbations[i] for i in rows}))

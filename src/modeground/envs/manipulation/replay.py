@@ -198,7 +198,7 @@ def release_onset(episode: Episode) -> tuple[str, int, int]:
     start = p.get("toggle_start", -1)
     if p.get("kind") != "gripper" or not 0 <= start < len(episode) or episode.actions[start, -1] >= 0:
         return "", 0, 0
-    closed_before = episode.actions[max(0, start - GRIPPER_TRAVEL_STEPS):start, -1] > 0  # untoggled commands
-    if len(closed_before) < GRIPPER_TRAVEL_STEPS or not closed_before.all():
+    closed_before = episode.actions[start - GRIPPER_TRAVEL_STEPS:start, -1] > 0  # untoggled commands
+    if start < GRIPPER_TRAVEL_STEPS or not closed_before.all():
         return "", 0, 0
     return "gripper release", start, min(start + p["toggle_steps"], len(episode))
