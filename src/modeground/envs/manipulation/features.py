@@ -2,9 +2,18 @@
 
 Quaternions are ``(x, y, z, w)`` as robosuite writes them. q and -q are one rotation and a
 classifier should see one, so each quaternion's sign is chosen on the hemisphere of a
-reference: ``w >= 0`` for objects; for the end effector, the gripper pointing down at the
-arm's resting yaw (``EEF_REFERENCE``), whose w is 0, so that a top-down hand, the usual
-pose, never flips sign.
+reference, and the sign flips only at rotations half a turn from it. Each reference is
+placed so that the usual poses lie far from that flip:
+- the end effector: the gripper pointing down at the arm's resting yaw
+  (``EEF_REFERENCE``, whose w is 0), so that a top-down hand never flips sign;
+- objects: a turn of 45 degrees about z (``OBJECT_REFERENCE``). Objects on the table turn
+  about z alone, and ``w >= 0`` would flip at a yaw of 180 degrees, where a nut squared
+  to its peg often comes to rest: on most Square demonstrations ``nut_quat`` jumped
+  between ``(0, 0, 1, 0)`` and ``(0, 0, -1, 0)`` from step to step. This reference puts
+  the flip 45 degrees from each yaw of an object squared to the world axes;
+- an object relative to the end effector: that of the reference object in the reference
+  hand (``RELATIVE_REFERENCE``). A top-down hand over an upright object is half a turn
+  from it about a horizontal axis, w = 0, so ``w >= 0`` flipped its sign at random.
 
 - ``<obj>_pos``, ``<obj>_quat``: the object's world pose.
 - ``<obj>_to_robot0_eef_pos``: object position minus end-effector position, world axes.
@@ -37,12 +46,18 @@ def quat_conjugate(q: np.ndarray) -> np.ndarray:
     return q * np.array([-1.0, -1.0, -1.0, 1.0])
 
 
-IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
+def yaw_quat(yaw: float) -> np.ndarray:
+    """The turn by ``yaw`` radians about z."""
+    return np.array([0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)])
+
+
 EEF_REFERENCE = np.array([np.sqrt(0.5), np.sqrt(0.5), 0.0, 0.0])
+OBJECT_REFERENCE = yaw_quat(np.pi / 4)
+RELATIVE_REFERENCE = quat_multiply(quat_conjugate(EEF_REFERENCE), OBJECT_REFERENCE)
 
 
-def canonical_quat(q: np.ndarray, reference: np.ndarray = IDENTITY) -> np.ndarray:
-    """``q`` or ``-q``, whichever lies on ``reference``'s hemisphere (default: ``w >= 0``)."""
+def canonical_quat(q: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """``q`` or ``-q``, whichever lies on ``reference``'s hemisphere."""
     return np.where((q * reference).sum(-1, keepdims=True) < 0, -q, q)
 
 
@@ -53,9 +68,10 @@ def pose_features(task, object_pos, object_quat, eef_pos, eef_quat, finger_qpos,
     o = task.object
     out = {
         f"{o}_pos": object_pos,
-        f"{o}_quat": canonical_quat(object_quat),
+        f"{o}_quat": canonical_quat(object_quat, OBJECT_REFERENCE),
         f"{o}_to_robot0_eef_pos": object_pos - eef_pos,
-        f"{o}_to_robot0_eef_quat": canonical_quat(quat_multiply(quat_conjugate(eef_quat), object_quat)),
+        f"{o}_to_robot0_eef_quat": canonical_quat(quat_multiply(quat_conjugate(eef_quat), object_quat),
+                                                  RELATIVE_REFERENCE),
     }
     if task.target:
         out[f"{task.target}_pos"] = target_pos
