@@ -204,15 +204,13 @@ def test_resume_with_other_settings_is_refused(small_problem, tmp_path):
         Trainer(data, task.spec().feasibility_matrix(), replace(config, lr=0.5), workdir=tmp_path).run(resume=True)
 
 
-@pytest.mark.parametrize("race_by, behind, kept", [("labels", 2, 1), ("loss", 2, 2), ("loss", 3, 1)])
-def test_race_keeps_the_hypothesis_its_rule_names(small_problem, race_by, behind, kept):
-    """Head 1 predicts the most labels right, head 2 ``behind`` trajectories fewer, with the
-    lowest total loss; head 0 is far behind on both."""
+@pytest.mark.parametrize("race_by, kept", [("labels", 1), ("loss", 2)])
+def test_race_keeps_the_hypothesis_its_rule_names(small_problem, race_by, kept):
+    """Head 1 predicts the most labels right; head 2 has the lowest total loss."""
     task, _, data = small_problem
     trainer = Trainer(data, task.spec().feasibility_matrix(), TrainConfig(hypotheses=3, race_by=race_by))
     trainer.full_losses = lambda: {"total": np.array([0.5, 0.4, 0.1])}
-    n = len(data)
-    trainer.label_accuracy = lambda: np.array([n - 20, n - 5, n - 5 - behind]) / n
+    trainer.label_accuracy = lambda: np.array([0.95, 0.99, 0.97])
     x = torch.randn(5, 2)
     expected = trainer.model(x)[kept]
     trainer._keep_best()

@@ -9,8 +9,7 @@ What the paper leaves open, chosen by measurement (README, "Training"):
   over ``anneal_epochs``.
 - *Race.*  ``hypotheses`` independent MLPs train together for ``race_epochs``; the one
   whose hard mode sequences best predict the training success labels is kept (lowest
-  loss on ties; or, with ``race_by="loss"``, the one with the lowest training loss of
-  those within ``race_label_slack`` trajectories of the best label accuracy) —
+  loss on ties; or, with ``race_by="loss"``, the one with the lowest training loss) —
   training signals only, never the ground truth — and trains alone
   (its Adam moments carried over) with a cosine learning-rate decay to ``epochs``.
 - *Initial-mode prior* (``weights.initial_mode_prior``): see ``losses.initial_mode_prior``;
@@ -65,7 +64,6 @@ class TrainConfig:
     log_failures: bool = False  # L_fail in log space, see losses.log_failure_loss
     dynamics_sees_state: bool = True  # psi of the state too (False: the paper's); see DynamicsModel
     race_by: Literal["labels", "loss"] = "labels"  # what keeps a hypothesis; see Trainer._keep_best
-    race_label_slack: int = 2  # race_by="loss": how many more mislabelled trajectories than the best still race
     checkpoint_every: int = 25
     seed: int = 0
 
@@ -364,23 +362,16 @@ class Trainer:
 
     def _keep_best(self) -> None:
         """Keeps the hypothesis that best predicts the training labels, lowest loss on ties
-        (``race_by="labels"``), or the one with the lowest total training loss of those
-        that mislabel at most ``race_label_slack`` trajectories more than the best
-        (``"loss"``): with a few hundred trajectories the label accuracies of sound
-        groundings differ by one or two trajectories, while the dynamics loss in the total
-        tells them apart; a hypothesis that has merged two modes can lead on the loss early
-        and still mislabel several more (README, "Manipulation")."""
+        (``race_by="labels"``), or the one with the lowest total training loss
+        (``"loss"``): with a few hundred trajectories the label accuracies differ by one or
+        two trajectories, while the dynamics loss in the total tells groundings apart."""
         if self.model.config.heads == 1:  # nothing to race
             self.history.append({"epoch": self.epoch, "kept": 0})
             self.kept_head = 0
             return
         losses = self.full_losses()
         accuracy = self.label_accuracy()
-        if self.config.race_by == "labels":
-            keys = (losses["total"], -accuracy)
-        else:
-            behind = np.round((accuracy.max() - accuracy) * len(self.data))  # mislabelled trajectories
-            keys = (losses["total"], behind > self.config.race_label_slack)
+        keys = (losses["total"], -accuracy) if self.config.race_by == "labels" else (losses["total"],)
         best = int(np.lexsort(keys)[0])
         self.history.append({"epoch": self.epoch, "race_losses": losses["total"].tolist(),
                              "race_label_accuracy": accuracy.tolist(), "kept": best})
