@@ -188,6 +188,13 @@ def test_hdf5_round_trip_reads_like_robomimic(lift, tmp_path):
         assert "<mujoco" in group.attrs["model_file"]
     loaded = load_episodes(task, tmp_path / "demos.hdf5")
     np.testing.assert_array_equal(loaded[1].features, demos[1].features)
+    # quaternions written with the other sign (as earlier versions wrote objects' at w < 0) read as ours
+    flipped = [episode_to_trajectory(task, d, sim.model_xml()) for d in demos]
+    for trajectory in flipped:
+        for name in ("cube_quat", "cube_to_robot0_eef_quat", "robot0_eef_quat"):
+            trajectory.obs[name] = -trajectory.obs[name]
+    write_trajectories(tmp_path / "flipped.hdf5", flipped, sim.env_args())
+    np.testing.assert_array_equal(load_episodes(task, tmp_path / "flipped.hdf5")[1].features, demos[1].features)
     # a file with robosuite's own obs keys only, as robomimic writes: features and contacts
     # are recomputed from the states
     from modeground.robomimic import Trajectory

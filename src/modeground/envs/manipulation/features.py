@@ -61,6 +61,13 @@ def canonical_quat(q: np.ndarray, reference: np.ndarray) -> np.ndarray:
     return np.where((q * reference).sum(-1, keepdims=True) < 0, -q, q)
 
 
+def quaternion_references(task) -> dict[str, np.ndarray]:
+    """Each quaternion feature of ``task`` and the reference its sign is chosen by."""
+    o = task.object
+    return {f"{o}_quat": OBJECT_REFERENCE, f"{o}_to_robot0_eef_quat": RELATIVE_REFERENCE,
+            "robot0_eef_quat": EEF_REFERENCE}
+
+
 def pose_features(task, object_pos, object_quat, eef_pos, eef_quat, finger_qpos, target_pos=None) -> dict[str, np.ndarray]:
     """Every feature of ``task`` from raw poses with a common leading shape ``(...)``:
     ``object_pos (..., 3)``, ``object_quat (..., 4)``, ``eef_pos (..., 3)``, ``eef_quat (..., 4)``,
@@ -68,17 +75,18 @@ def pose_features(task, object_pos, object_quat, eef_pos, eef_quat, finger_qpos,
     o = task.object
     out = {
         f"{o}_pos": object_pos,
-        f"{o}_quat": canonical_quat(object_quat, OBJECT_REFERENCE),
+        f"{o}_quat": object_quat,
         f"{o}_to_robot0_eef_pos": object_pos - eef_pos,
-        f"{o}_to_robot0_eef_quat": canonical_quat(quat_multiply(quat_conjugate(eef_quat), object_quat),
-                                                  RELATIVE_REFERENCE),
+        f"{o}_to_robot0_eef_quat": quat_multiply(quat_conjugate(eef_quat), object_quat),
     }
     if task.target:
         out[f"{task.target}_pos"] = target_pos
         out[f"{task.target}_to_robot0_eef_pos"] = target_pos - eef_pos
     out["robot0_eef_pos"] = eef_pos
-    out["robot0_eef_quat"] = canonical_quat(eef_quat, EEF_REFERENCE)
+    out["robot0_eef_quat"] = eef_quat
     out["gripper_state"] = (finger_qpos[..., 0] - finger_qpos[..., 1])[..., None]
+    for name, reference in quaternion_references(task).items():
+        out[name] = canonical_quat(out[name], reference)
     return {k: np.asarray(v, dtype=np.float32) for k, v in out.items()}
 
 
