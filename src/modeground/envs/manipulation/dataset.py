@@ -8,7 +8,7 @@ import numpy as np
 
 from modeground.data import TrajectorySet
 from modeground.envs.manipulation.episode import Episode
-from modeground.envs.manipulation.features import canonical_quat, quaternion_references
+from modeground.envs.manipulation.features import sign_quaternions
 from modeground.envs.manipulation.replay import release_onset
 from modeground.envs.manipulation.tasks import ManipulationTask
 from modeground.errors import InputError
@@ -28,9 +28,7 @@ def trajectory_to_episode(task: ManipulationTask, traj: Trajectory, sim=None, wh
     Quaternions from ``obs`` are re-signed as this version signs them (earlier versions
     put objects' on ``w >= 0``; ``features.py``)."""
     if all(name in traj.obs for name, _ in task.features) and traj.contact is not None:
-        obs = {name: traj.obs[name].reshape(len(traj), -1) for name, _ in task.features}
-        for name, reference in quaternion_references(task).items():
-            obs[name] = canonical_quat(obs[name].astype(np.float64), reference)
+        obs = sign_quaternions(task, {name: traj.obs[name].reshape(len(traj), -1) for name, _ in task.features})
         features = np.concatenate([obs[name] for name, _ in task.features], axis=1)
         object_pos = traj.obs[f"{task.object}_pos"]
         contact = traj.contact

@@ -61,11 +61,14 @@ def canonical_quat(q: np.ndarray, reference: np.ndarray) -> np.ndarray:
     return np.where((q * reference).sum(-1, keepdims=True) < 0, -q, q)
 
 
-def quaternion_references(task) -> dict[str, np.ndarray]:
-    """Each quaternion feature of ``task`` and the reference its sign is chosen by."""
+def sign_quaternions(task, features: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """``features`` (name -> ``(..., width)``) with each quaternion of ``task`` on its
+    reference's hemisphere; the sign is chosen in float64 whatever the input's dtype."""
     o = task.object
-    return {f"{o}_quat": OBJECT_REFERENCE, f"{o}_to_robot0_eef_quat": RELATIVE_REFERENCE,
-            "robot0_eef_quat": EEF_REFERENCE}
+    references = {f"{o}_quat": OBJECT_REFERENCE, f"{o}_to_robot0_eef_quat": RELATIVE_REFERENCE,
+                  "robot0_eef_quat": EEF_REFERENCE}
+    return {name: canonical_quat(np.asarray(value, np.float64), references[name]) if name in references else value
+            for name, value in features.items()}
 
 
 def pose_features(task, object_pos, object_quat, eef_pos, eef_quat, finger_qpos, target_pos=None) -> dict[str, np.ndarray]:
@@ -85,9 +88,7 @@ def pose_features(task, object_pos, object_quat, eef_pos, eef_quat, finger_qpos,
     out["robot0_eef_pos"] = eef_pos
     out["robot0_eef_quat"] = eef_quat
     out["gripper_state"] = (finger_qpos[..., 0] - finger_qpos[..., 1])[..., None]
-    for name, reference in quaternion_references(task).items():
-        out[name] = canonical_quat(out[name], reference)
-    return {k: np.asarray(v, dtype=np.float32) for k, v in out.items()}
+    return {k: np.asarray(v, dtype=np.float32) for k, v in sign_quaternions(task, out).items()}
 
 
 def feature_matrix(task, features: dict[str, np.ndarray]) -> np.ndarray:

@@ -198,7 +198,6 @@ def release_onset(episode: Episode) -> tuple[str, int, int]:
     start = p.get("toggle_start", -1)
     if p.get("kind") != "gripper" or not 0 <= start < len(episode) or episode.actions[start, -1] >= 0:
         return "", 0, 0
-    closed_before = episode.actions[start - GRIPPER_TRAVEL_STEPS:start, -1] > 0  # untoggled commands
-    if start < GRIPPER_TRAVEL_STEPS or not closed_before.all():
-        return "", 0, 0
+    if start < GRIPPER_TRAVEL_STEPS or not (episode.actions[start - GRIPPER_TRAVEL_STEPS:start, -1] > 0).all():
+        return "", 0, 0  # the commands before the toggle are the demonstration's own
     return "gripper release", start, min(start + p["toggle_steps"], len(episode))
