@@ -148,6 +148,27 @@ def test_resume_matches_uninterrupted(small_problem, tmp_path):
     assert 1000 < trainer.seconds < 1000 + 60
 
 
+def test_restarts_keep_the_lowest_final_loss(small_problem, tmp_path):
+    from dataclasses import replace
+
+    task, _, data = small_problem
+    config = TrainConfig(hypotheses=2, race_epochs=3, epochs=8, batch_size=100, seed=4, restarts=3)
+    feasibility = task.spec().feasibility_matrix()
+    ticks = []
+    model, summary = train_classifier(data, feasibility, config, workdir=tmp_path,
+                                      progress=lambda epoch, stats: ticks.append(epoch))
+    assert ticks == list(range(1, 25)) and config.total_epochs == 24
+    losses = [r["final_loss"] for r in summary["restarts"]]
+    assert [r["seed"] for r in summary["restarts"]] == [4, 5, 6] and len(set(losses)) == 3
+    kept = summary["kept_restart"]
+    assert losses[kept] == min(losses) == summary["final_losses"]["total"]
+    alone, alone_summary = train_classifier(data, feasibility, replace(config, seed=4 + kept, restarts=1))
+    x = torch.randn(20, 2)
+    assert torch.allclose(model(x), alone(x), atol=1e-6)
+    assert summary["train_seconds"] > alone_summary["train_seconds"]
+    assert all((tmp_path / f"restart_{r}" / "train_state.json").is_file() for r in range(3))
+
+
 def test_learning_rate_schedule():
     config = TrainConfig(lr=1.0, warmup_epochs=2, race_epochs=4, epochs=10, final_lr_fraction=0.0)
     assert learning_rate(config, 0) == 0.5 and learning_rate(config, 3) == 1.0

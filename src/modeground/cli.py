@@ -149,7 +149,7 @@ def train(task: Optional[Path] = typer.Option(None, help="nav task file; the spe
             raise InputError("give '--task' (a nav task file) or '--spec' (a task spec file)")
         trajectories = TrajectorySet.load(data, require_both_labels=ablation != "no_counterfactual")
         config = _train_config(seed, epochs, hypotheses, failure_loss=failure_loss)
-        with _progress("training", config.epochs) as update:
+        with _progress("training", config.total_epochs) as update:
             _, summary = fit_grounding(task_spec, trajectories, config, out, ablation=ablation, resume=resume,
                                        progress=lambda e, s: update("", e))
     print(json.dumps({"out": str(out), "train_seconds": round(summary["train_seconds"], 2),
@@ -260,7 +260,7 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
                               llm=LLMConfig(backend=backend, model=model, base_url=base_url),
                               policies=policies, policy=PolicyEvalConfig(episodes=episodes, seeds=policy_seeds),
                               refine=RefineConfig(rounds=refine_rounds))
-        with _progress("", config.train.epochs) as update:
+        with _progress("", config.train.total_epochs) as update:
             results = run(nav, config, out, resume=resume, progress=update)
     summary = {k: results[k] for k in ("mode_overlap", "mode_miou", "label_accuracy", "train_seconds")}
     summary.update({f"{k}_overlap": v["mode_overlap"] for k, v in results.get("ablations", {}).items()})
@@ -288,7 +288,7 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
         train = _train_config(seed, epochs, hypotheses, manipulation_train_config())
         config = ManipulationRunConfig(task=task, seed=seed, demos=demos, replays=replays, workers=workers,
                                        train=train, llm=LLMConfig(backend=backend, model=model, base_url=base_url))
-        with _progress("", train.epochs) as update:
+        with _progress("", train.total_epochs) as update:
             results = run_manipulation(config, out, progress=update)
     summary = {"mode_accuracy": results["mode_accuracy"],
                **{f"{k}_accuracy": v["mode_accuracy"] for k, v in results["ablations"].items()},

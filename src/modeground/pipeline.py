@@ -153,7 +153,7 @@ def run_nav(task: PolygonTask, config: NavRunConfig, out: str | Path, resume: bo
     augment_seconds = time.perf_counter() - started
 
     def tick(name: str):
-        return (lambda epoch, stats: progress(name, epoch, config.train.epochs)) if progress else None
+        return (lambda epoch, stats: progress(name, epoch, config.train.total_epochs)) if progress else None
 
     model, summary = fit_grounding(spec, data, config.train, out / "model", resume=resume, progress=tick("train"))
     if config.refine.rounds:

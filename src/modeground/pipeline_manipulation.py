@@ -191,7 +191,7 @@ def _grounding_table(spec, data, demo_set, truth: np.ndarray, config: Manipulati
     predictions = {}
     for name in (None, *MANIPULATION_ABLATIONS):
         label = name or "GLiDE"
-        tick = (lambda e, s, label=label: progress(label, e, config.train.epochs)) if progress else None
+        tick = (lambda e, s, label=label: progress(label, e, config.train.total_epochs)) if progress else None
         model, summary = fit_grounding(spec, data, config.train, out / ("model" if name is None else f"ablations/{name}"),
                                        ablation=name, resume=True, progress=tick)
         features = ablate(name, spec, demo_set, config.train)[0].features  # the features this model was fit on

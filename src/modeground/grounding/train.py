@@ -64,12 +64,20 @@ class TrainConfig:
     log_failures: bool = False  # L_fail in log space, see losses.log_failure_loss
     dynamics_sees_state: bool = True  # psi of the state too (False: the paper's); see DynamicsModel
     race_by: Literal["labels", "loss"] = "labels"  # what keeps a hypothesis; see Trainer._keep_best
+    restarts: int = 1  # independent races trained to the end; see train_classifier
     checkpoint_every: int = 25
     seed: int = 0
 
     def __post_init__(self) -> None:
         if self.race_by not in ("labels", "loss"):
             raise ValueError(f"race_by must be 'labels' or 'loss', not {self.race_by!r}")
+        if self.restarts < 1:
+            raise ValueError(f"restarts must be at least 1, not {self.restarts}")
+
+    @property
+    def total_epochs(self) -> int:
+        """The epochs of every restart together, as ``train_classifier`` reports progress."""
+        return self.epochs * self.restarts
 
 
 FAILURE_LOSSES = {"paper": 1.0, "log": 0.5}  # each form of L_fail at its measured weight (README)
@@ -435,7 +443,30 @@ def train_classifier(data: TrajectorySet, feasibility: np.ndarray, config: Train
                      workdir: str | Path | None = None, resume: bool = False,
                      progress: Callable[[int, dict], None] | None = None) -> tuple[ModeClassifier, dict]:
     """Trains and returns ``(model, summary)``; ``summary`` has the seconds (those of
-    earlier sessions too, when resumed) and final losses."""
+    earlier sessions too, when resumed) and final losses.
+
+    With ``config.restarts`` R > 1, R independent races (seeds ``seed``, ``seed + 1``, ...)
+    each train to the end, in ``workdir/restart_r``, and the one with the lowest final
+    training loss is kept. Why: at the race a hypothesis that merged two modes can lead
+    every other of its seed (Square, README), though the right grounding ends lower;
+    another seed's race finds it. ``progress`` counts epochs over all restarts."""
+    if config.restarts == 1:
+        return _train_once(data, feasibility, config, workdir, resume, progress)
+    runs = []
+    for r in range(config.restarts):
+        tick = (lambda epoch, stats, done=r * config.epochs: progress(done + epoch, stats)) if progress else None
+        runs.append(_train_once(data, feasibility, replace(config, seed=config.seed + r, restarts=1),
+                                Path(workdir) / f"restart_{r}" if workdir else None, resume, tick))
+    losses = [summary["final_losses"]["total"] for _, summary in runs]
+    kept = int(np.argmin(losses))
+    model, summary = runs[kept]
+    summary = {**summary, "train_seconds": sum(s["train_seconds"] for _, s in runs), "kept_restart": kept,
+               "restarts": [{"seed": config.seed + r, "final_loss": loss} for r, loss in enumerate(losses)]}
+    return model, summary
+
+
+def _train_once(data: TrajectorySet, feasibility: np.ndarray, config: TrainConfig, workdir: str | Path | None,
+                resume: bool, progress: Callable[[int, dict], None] | None) -> tuple[ModeClassifier, dict]:
     trainer = Trainer(data, feasibility, config, workdir)
     model = trainer.run(resume=resume, progress=progress)
     final = {k: float(v[0]) for k, v in trainer.full_losses().items()}
@@ -445,4 +476,3 @@ def train_classifier(data: TrajectorySet, feasibility: np.ndarray, config: Train
         with torch.no_grad():
             summary["outcome_rates"] = trainer.data.onsets.rates(trainer.model)
     return model.cpu(), summary
-
