@@ -57,6 +57,11 @@ def test_train_failure_loss_option(tmp_path):
     assert -1 <= trained["paper"] <= 0 <= trained["log"]  # the paper's term is clipped at -1, the log one at 0
     result = run("train", "--task", task, "--data", data, "--failure-loss", "squared", "--out", tmp_path / "bad")
     assert result.exit_code == 2 and "--failure-loss" in result.output and not (tmp_path / "bad").exists()
+    result = run("train", "--task", task, "--data", data, "--epochs", 2, "--hypotheses", 1, "--restarts", 2,
+                 "--out", tmp_path / "restarts")
+    assert result.exit_code == 0, result.output
+    summary = json.loads((tmp_path / "restarts" / "train.json").read_text())["summary"]
+    assert [r["seed"] for r in summary["restarts"]] == [0, 1] and summary["kept_restart"] in (0, 1)
 
 
 def test_run_nav_writes_results_and_plots(tmp_path):

@@ -101,11 +101,12 @@ def augment(task: Path = typer.Option(..., help="task file"), demos: Path = type
                       "raw_success_fraction": round(report.raw_success_fraction, 4), "generated": report.generated}))
 
 
+_RESTARTS_HELP = "independent races (seeds seed, seed+1, ...) trained to the end; the lowest final training loss is kept"
 _FAILURE_LOSS_HELP = "L_fail: 'paper' (clipped at -1, weight 1) or 'log' (max(0, -log E), weight 0.5; README)"
 
 
 def _train_config(seed: int, epochs: Optional[int], hypotheses: Optional[int], base=None,
-                  failure_loss: Optional[str] = None):
+                  failure_loss: Optional[str] = None, restarts: Optional[int] = None):
     """``base`` (default: ``TrainConfig()``, what ``modeground train`` uses) with the command's overrides."""
     from dataclasses import replace
 
@@ -120,6 +121,8 @@ def _train_config(seed: int, epochs: Optional[int], hypotheses: Optional[int], b
         config = replace(config, epochs=epochs, race_epochs=min(config.race_epochs, epochs))
     if hypotheses is not None:
         config = replace(config, hypotheses=hypotheses)
+    if restarts is not None:
+        config = replace(config, restarts=restarts)
     return config
 
 
@@ -130,6 +133,7 @@ def train(task: Optional[Path] = typer.Option(None, help="nav task file; the spe
           ablation: Optional[str] = typer.Option(None, help="no_counterfactual | wrong_feasibility | no_prediction_losses | kmeans"),
           seed: int = typer.Option(0), epochs: Optional[int] = typer.Option(None, min=1, help="training epochs (default 300)"),
           hypotheses: Optional[int] = typer.Option(None, min=1, help="hypotheses raced at the start (default 8)"),
+          restarts: Optional[int] = typer.Option(None, min=1, help=_RESTARTS_HELP + " (default 1)"),
           failure_loss: str = typer.Option("paper", help=_FAILURE_LOSS_HELP),
           resume: bool = typer.Option(False, help="continue an interrupted run in --out"),
           out: Path = typer.Option(..., help="model directory to write")) -> None:
@@ -148,7 +152,7 @@ def train(task: Optional[Path] = typer.Option(None, help="nav task file; the spe
         else:
             raise InputError("give '--task' (a nav task file) or '--spec' (a task spec file)")
         trajectories = TrajectorySet.load(data, require_both_labels=ablation != "no_counterfactual")
-        config = _train_config(seed, epochs, hypotheses, failure_loss=failure_loss)
+        config = _train_config(seed, epochs, hypotheses, failure_loss=failure_loss, restarts=restarts)
         with _progress("training", config.total_epochs) as update:
             _, summary = fit_grounding(task_spec, trajectories, config, out, ablation=ablation, resume=resume,
                                        progress=lambda e, s: update("", e))
@@ -234,6 +238,7 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
             n_success: int = typer.Option(2000, min=1, help="successful training replays"),
             n_fail: int = typer.Option(2000, min=1, help="failing training replays"),
             epochs: Optional[int] = typer.Option(None, min=1), hypotheses: Optional[int] = typer.Option(None, min=1),
+            restarts: Optional[int] = typer.Option(None, min=1, help=_RESTARTS_HELP),
             failure_loss: str = typer.Option("log", help=_FAILURE_LOSS_HELP),
             refine_rounds: int = typer.Option(2, min=0, help="rounds of probes of the learned boundaries, "
                                                              "each followed by fine-tuning (beyond the paper; "
@@ -256,7 +261,7 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
             raise InputError("give exactly one of '--task' and '--modes'")
         nav = _load_task(task) if task else generate_task(modes, seed)
         config = NavRunConfig(modes=nav.num_modes, seed=seed, ablations=ablations, n_success=n_success, n_fail=n_fail,
-                              train=_train_config(seed, epochs, hypotheses, nav_train_config(), failure_loss),
+                              train=_train_config(seed, epochs, hypotheses, nav_train_config(), failure_loss, restarts),
                               llm=LLMConfig(backend=backend, model=model, base_url=base_url),
                               policies=policies, policy=PolicyEvalConfig(episodes=episodes, seeds=policy_seeds),
                               refine=RefineConfig(rounds=refine_rounds))
@@ -275,6 +280,7 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
                   replays: int = typer.Option(200, min=1, help="perturbed replays, labelled by the simulator"),
                   workers: int = typer.Option(2, min=1, help="simulator processes for the replays"),
                   epochs: Optional[int] = typer.Option(None, min=1), hypotheses: Optional[int] = typer.Option(None, min=1),
+                  restarts: Optional[int] = typer.Option(None, min=1, help=_RESTARTS_HELP),
                   backend: str = typer.Option("recorded", help="who writes the plan: " + _BACKEND_HELP),
                   model: Optional[str] = typer.Option(None, help=_MODEL_HELP),
                   base_url: Optional[str] = typer.Option(None, help=_BASE_URL_HELP),
@@ -285,7 +291,7 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
     from modeground.pipeline_manipulation import ManipulationRunConfig, manipulation_train_config, run_manipulation
 
     with _user_errors():
-        train = _train_config(seed, epochs, hypotheses, manipulation_train_config())
+        train = _train_config(seed, epochs, hypotheses, manipulation_train_config(), restarts=restarts)
         config = ManipulationRunConfig(task=task, seed=seed, demos=demos, replays=replays, workers=workers,
                                        train=train, llm=LLMConfig(backend=backend, model=model, base_url=base_url))
         with _progress("", train.total_epochs) as update:
