@@ -223,6 +223,15 @@ def test_resume_with_other_settings_is_refused(small_problem, tmp_path):
     Trainer(data, task.spec().feasibility_matrix(), config, workdir=tmp_path).run()
     with pytest.raises(InputError, match=r"other settings \(differing: lr\)"):
         Trainer(data, task.spec().feasibility_matrix(), replace(config, lr=0.5), workdir=tmp_path).run(resume=True)
+    # a state saved before a setting existed resumes when that setting is at its default...
+    state = json.loads((tmp_path / "train_state.json").read_text())
+    del state["config"]["restarts"], state["config"]["weights"]["outcome"]
+    (tmp_path / "train_state.json").write_text(json.dumps(state))
+    assert Trainer(data, task.spec().feasibility_matrix(), config, workdir=tmp_path).run(resume=True) is not None
+    # ...and not when it is not
+    with pytest.raises(InputError, match=r"differing: weights\)"):
+        Trainer(data, task.spec().feasibility_matrix(), replace(config, weights=replace(config.weights, outcome=1.0)),
+                workdir=tmp_path).run(resume=True)
 
 
 @pytest.mark.parametrize("race_by, kept", [("labels", 1), ("loss", 2)])

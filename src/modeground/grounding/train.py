@@ -14,6 +14,8 @@ What the paper leaves open, chosen by measurement (README, "Training"):
   (its Adam moments carried over) with a cosine learning-rate decay to ``epochs``.
 - *Initial-mode prior* (``weights.initial_mode_prior``): see ``losses.initial_mode_prior``;
   evaluated on points drawn uniformly from the box the training states span.
+- *Restarts* (``restarts``, default 1): independent races trained to the end, the one
+  with the lowest final training loss kept; see ``train_classifier``.
 - Mini-batches of trajectories: on a CPU the same wall time buys ~10x the updates of
   full-batch training.
 - *L_fail in log space* (``log_failures``, ``run nav``'s default, not ``TrainConfig``'s):
@@ -418,8 +420,11 @@ class Trainer:
     def _load_state(self) -> None:
         meta = json.loads((self.workdir / "train_state.json").read_text())
         config = json.loads(json.dumps(asdict(self.config)))
-        if meta["config"] != config:
-            differ = sorted(k for k in meta["config"].keys() | config.keys() if meta["config"].get(k) != config.get(k))
+        # a setting added since the state was saved counts at its default, which keeps the
+        # behaviour of the version that saved it
+        saved = _with_defaults(meta["config"], json.loads(json.dumps(asdict(TrainConfig()))))
+        if saved != config:
+            differ = sorted(k for k in saved.keys() | config.keys() if saved.get(k) != config.get(k))
             raise InputError(f"the saved training state was made with other settings (differing: {', '.join(differ)}); "
                              "remove this folder to train afresh, or rerun with the same settings", str(self.workdir))
         tensors = load_file(str(self.workdir / "train_state.safetensors"))
@@ -437,6 +442,13 @@ class Trainer:
         self.generator.set_state(tensors["rng"])
         self.epoch, self.kept_head, self.history = meta["epoch"], meta["kept_head"], meta["history"]
         self.seconds_before = meta.get("seconds", 0.0)  # states saved before it was recorded: unknown
+
+
+def _with_defaults(saved: dict, defaults: dict) -> dict:
+    """``saved`` with the keys it lacks (at any depth) taken from ``defaults``."""
+    merged = {**defaults, **saved}
+    return {k: _with_defaults(v, defaults[k]) if isinstance(v, dict) and isinstance(defaults.get(k), dict) else v
+            for k, v in merged.items()}
 
 
 def train_classifier(data: TrajectorySet, feasibility: np.ndarray, config: TrainConfig,
