@@ -101,7 +101,7 @@ def augment(task: Path = typer.Option(..., help="task file"), demos: Path = type
                       "raw_success_fraction": round(report.raw_success_fraction, 4), "generated": report.generated}))
 
 
-_RESTARTS_HELP = "independent races (seeds seed, seed+1, ...) trained to the end; the lowest final training loss is kept"
+_RESTARTS_HELP = "independent races (seeds seed, seed+1, ...) trained to the end; the lowest final training loss is kept (default 1)"
 _FAILURE_LOSS_HELP = "L_fail: 'paper' (clipped at -1, weight 1) or 'log' (max(0, -log E), weight 0.5; README)"
 
 
@@ -133,7 +133,7 @@ def train(task: Optional[Path] = typer.Option(None, help="nav task file; the spe
           ablation: Optional[str] = typer.Option(None, help="no_counterfactual | wrong_feasibility | no_prediction_losses | kmeans"),
           seed: int = typer.Option(0), epochs: Optional[int] = typer.Option(None, min=1, help="training epochs (default 300)"),
           hypotheses: Optional[int] = typer.Option(None, min=1, help="hypotheses raced at the start (default 8)"),
-          restarts: Optional[int] = typer.Option(None, min=1, help=_RESTARTS_HELP + " (default 1)"),
+          restarts: Optional[int] = typer.Option(None, min=1, help=_RESTARTS_HELP),
           failure_loss: str = typer.Option("paper", help=_FAILURE_LOSS_HELP),
           resume: bool = typer.Option(False, help="continue an interrupted run in --out"),
           out: Path = typer.Option(..., help="model directory to write")) -> None:
