@@ -36,5 +36,13 @@ def test_resumed_run_takes_the_finished_rounds(tmp_path, monkeypatch):
     rounds = [json.loads((run / "model" / "train.json").read_text())["refine"]["rounds"]
               for run in (interrupted, tmp_path / "whole")]
     assert [r["replays"] for r in rounds[0]] == [r["replays"] for r in rounds[1]] == [600, 900]
+    # rounds saved before a setting existed are taken when it is at its default
+    for path in (interrupted / "model" / "rounds").glob("round_*/round.json"):
+        saved = json.loads(path.read_text())
+        del saved["settings"]["train"]["restarts"]
+        path.write_text(json.dumps(saved))
+    tuned.clear()
+    again = run_nav(task, config, interrupted, resume=True)
+    assert not tuned and again["mode_miou"] == whole["mode_miou"]
     with pytest.raises(InputError, match="other settings"):
         run_nav(task, replace(config, refine=replace(config.refine, epochs=3)), interrupted, resume=True)

@@ -6,6 +6,7 @@ import json
 import os
 import tempfile
 from contextlib import contextmanager
+from dataclasses import asdict, is_dataclass
 from pathlib import Path
 from typing import Iterator
 
@@ -47,3 +48,18 @@ def read_json(path: str | Path):
         return json.loads(path.read_text())
     except json.JSONDecodeError as err:
         raise InputError(f"not valid JSON (line {err.lineno}: {err.msg})", str(path)) from None
+
+
+def json_form(value):
+    """``value`` (a dataclass, or what JSON can hold) as JSON reads it back, tuples as
+    lists: what a saved settings file is compared against."""
+    return json.loads(json.dumps(asdict(value) if is_dataclass(value) else value))
+
+
+def with_defaults(saved: dict, defaults: dict) -> dict:
+    """``saved`` settings with the keys they lack, at any depth, taken from ``defaults``: a
+    setting added since they were saved counts at its default, which keeps the behaviour of
+    the version that saved them (so its work resumes)."""
+    merged = {**defaults, **saved}
+    return {k: with_defaults(v, defaults[k]) if isinstance(v, dict) and isinstance(defaults.get(k), dict) else v
+            for k, v in merged.items()}

@@ -28,7 +28,7 @@ from modeground.grounding.ablations import ABLATIONS, ablate
 from modeground.grounding.model import ModeClassifier
 from modeground.grounding.refine import RefineConfig, boundary_points, boundary_sides, fine_tune
 from modeground.grounding.train import TrainConfig, train_classifier, with_failure_loss
-from modeground.io import write_json_atomic
+from modeground.io import json_form, with_defaults, write_json_atomic
 from modeground.llm.planner import LLMConfig, PlanResult, plan_task
 from modeground.perturb import BoundaryProbes, augment
 from modeground.policies.evaluate import PolicyEvalConfig, evaluate_policies
@@ -206,8 +206,7 @@ def _refine(task: PolygonTask, spec: TaskSpec, demos: TrajectorySet, data: Traje
     ends with the same model as an uninterrupted run."""
     started = time.perf_counter()
     xs, ys, grid = task.grid()
-    settings = json.loads(json.dumps({key: value for key, value in asdict(config).items() if key in (
-        "seed", "demos", "n_success", "n_fail", "perturbation", "train", "refine")}))
+    settings = _refine_settings(config)
     if not resume:
         shutil.rmtree(out / "rounds", ignore_errors=True)
     feasibility = spec.feasibility_matrix()
@@ -243,12 +242,18 @@ def _refine(task: PolygonTask, spec: TaskSpec, demos: TrajectorySet, data: Traje
                    "final_losses": rounds[-1]["final_losses"]}
 
 
+def _refine_settings(config: NavRunConfig) -> dict:
+    """The settings a refinement round's result follows from, as ``round.json`` holds them."""
+    return json_form({key: value for key, value in asdict(config).items() if key in (
+        "seed", "demos", "n_success", "n_fail", "perturbation", "train", "refine")})
+
+
 def _finished_round(directory: Path, settings: dict) -> tuple[ModeClassifier, dict] | None:
     """The model and record a finished round left in ``directory``, or None."""
     if not (directory / "round.json").is_file():
         return None
     saved = json.loads((directory / "round.json").read_text())
-    if saved["settings"] != settings:
+    if with_defaults(saved["settings"], _refine_settings(NavRunConfig())) != settings:
         raise InputError("the saved refinement rounds were made with other settings; "
                          "rerun without --resume or with the same settings", str(directory))
     return ModeClassifier.load(directory), saved["record"]

@@ -43,7 +43,7 @@ from modeground.errors import InputError
 from modeground.evaluate import predicted_success
 from modeground.grounding.losses import LossWeights, initial_mode_prior, outcome_loss, outcome_rates, total_loss
 from modeground.grounding.model import ClassifierConfig, DynamicsModel, ModeClassifier
-from modeground.io import atomic_path, write_json_atomic
+from modeground.io import atomic_path, json_form, with_defaults, write_json_atomic
 
 
 @dataclass(frozen=True)
@@ -419,10 +419,8 @@ class Trainer:
 
     def _load_state(self) -> None:
         meta = json.loads((self.workdir / "train_state.json").read_text())
-        config = json.loads(json.dumps(asdict(self.config)))
-        # a setting added since the state was saved counts at its default, which keeps the
-        # behaviour of the version that saved it
-        saved = _with_defaults(meta["config"], json.loads(json.dumps(asdict(TrainConfig()))))
+        config = json_form(self.config)
+        saved = with_defaults(meta["config"], json_form(TrainConfig()))
         if saved != config:
             differ = sorted(k for k in saved.keys() | config.keys() if saved.get(k) != config.get(k))
             raise InputError(f"the saved training state was made with other settings (differing: {', '.join(differ)}); "
@@ -442,13 +440,6 @@ class Trainer:
         self.generator.set_state(tensors["rng"])
         self.epoch, self.kept_head, self.history = meta["epoch"], meta["kept_head"], meta["history"]
         self.seconds_before = meta.get("seconds", 0.0)  # states saved before it was recorded: unknown
-
-
-def _with_defaults(saved: dict, defaults: dict) -> dict:
-    """``saved`` with the keys it lacks (at any depth) taken from ``defaults``."""
-    merged = {**defaults, **saved}
-    return {k: _with_defaults(v, defaults[k]) if isinstance(v, dict) and isinstance(defaults.get(k), dict) else v
-            for k, v in merged.items()}
 
 
 def train_classifier(data: TrajectorySet, feasibility: np.ndarray, config: TrainConfig,

@@ -10,11 +10,9 @@ generation with the same seed give the same file.
 from __future__ import annotations
 
 import hashlib
-import json
 import multiprocessing
 import shutil
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict
 from pathlib import Path
 from typing import Callable, Iterator
 
@@ -27,7 +25,7 @@ from modeground.envs.manipulation.replay import Perturbation, ReplayConfig, plan
 from modeground.envs.manipulation.sim import ManipulationSim
 from modeground.envs.manipulation.tasks import ManipulationTask, get_task
 from modeground.errors import InputError
-from modeground.io import read_json, write_json_atomic
+from modeground.io import json_form, read_json, write_json_atomic
 from modeground.robomimic import read_trajectories, write_trajectories
 
 PART_SIZE = 16  # replays per part file
@@ -59,7 +57,7 @@ def _fingerprint(task: ManipulationTask, paths: list[ReplayPath], count: int, co
     for path in paths:
         digest.update(np.ascontiguousarray(path.pos).tobytes())
         digest.update(np.ascontiguousarray(path.start_state).tobytes())
-    return {"task": task.name, "count": count, "chunk": chunk, "config": json.loads(json.dumps(asdict(config))),
+    return {"task": task.name, "count": count, "chunk": chunk, "config": json_form(config),
             "demos_sha256": digest.hexdigest()}
 
 
