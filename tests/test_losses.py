@@ -2,8 +2,9 @@ import numpy as np
 import pytest
 import torch
 
-from modeground.grounding.losses import (LossWeights, dynamics_loss, failure_loss, init_final_loss, log_failure_loss,
-                                         outcome_loss, outcome_rates, success_loss, total_loss, transition_scores)
+from modeground.grounding.losses import (LossWeights, dynamics_loss, dynamics_steps, failure_loss, init_final_loss,
+                                         log_failure_loss, outcome_loss, outcome_rates, success_loss, total_loss,
+                                         transition_scores)
 from modeground.spec import TaskSpec
 
 F3 = torch.tensor(TaskSpec.chain(3).feasibility_matrix())  # [[0,0,-1],[0,0,0],[0,0,0]]
@@ -82,16 +83,20 @@ def test_total_loss_weights_and_per_hypothesis_shape():
 def test_dynamics_loss_prefers_the_mode_whose_model_fits():
     # one trajectory, D = 1: the state moves +1 per step; mode 0's model predicts "keep
     # moving", mode 1's predicts "stand still"
-    deltas = torch.ones(1, 4, 1)
-    predicted = torch.stack([deltas[:, :-1], torch.zeros_like(deltas[:, :-1])], dim=-2)[None]  # (1, 1, 3, 2, 1)
     mask = torch.ones(1, 5, dtype=torch.bool)
-    in_mode = lambda k: torch.nn.functional.one_hot(torch.full((1, 1, 5), k), 2).float()
-    assert dynamics_loss(in_mode(0), deltas, predicted, mask).item() == pytest.approx(0.0)
-    assert dynamics_loss(in_mode(1), deltas, predicted, mask).item() == pytest.approx(1.0)
-    # steps whose next step is padding do not count
-    short = torch.tensor([[True, True, True, False, False]])
+    n, t = dynamics_steps(mask)
+    assert n.tolist() == [0, 0, 0] and t.tolist() == [1, 2, 3]
+    targets = torch.ones(3, 1)
+    predicted = torch.stack([torch.ones(3, 1), torch.zeros(3, 1)], dim=-2)[None]  # (1, 3, 2, 1)
+    in_mode = lambda k: torch.nn.functional.one_hot(torch.full((1, 1, 5), k), 2).float()  # (H, N, T, K)
+    assert dynamics_loss(in_mode(0)[:, n, t], targets, predicted).item() == pytest.approx(0.0)
+    assert dynamics_loss(in_mode(1)[:, n, t], targets, predicted).item() == pytest.approx(1.0)
+    # steps whose next step is padding do not count: only step 1, in mode 1, is left
+    n, t = dynamics_steps(torch.tensor([[True, True, True, False, False]]))
+    assert t.tolist() == [1]
     half = torch.cat([in_mode(1)[:, :, :2], in_mode(0)[:, :, 2:]], dim=2)
-    assert dynamics_loss(half, deltas, predicted, short).item() == pytest.approx(1.0)
+    assert dynamics_loss(half[:, n, t], targets[:1], predicted[:, :1]).item() == pytest.approx(1.0)
+    assert dynamics_steps(torch.tensor([[True, True, False]]))[0].numel() == 0
 
 
 def test_outcome_loss_is_low_where_modes_separate_the_outcomes():

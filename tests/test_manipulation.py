@@ -250,12 +250,14 @@ def test_run_robosuite_end_to_end_and_rerun(tmp_path):
     assert results["replays"] == 4 and results["demos"] == 2
     for name in ("demos.hdf5", "replays.hdf5", "spec.json", "segmentation.png", "model/model.safetensors"):
         assert (tmp_path / "run" / name).is_file(), name
-    state = (tmp_path / "run" / "model" / "train_state.json").read_bytes()
+    training_states = lambda: {p: p.read_bytes() for p in (tmp_path / "run" / "model").rglob("train_state.json")}
+    states = training_states()
+    assert len(states) == 2  # one per restart, the default for manipulation
     again = runner.invoke(app, args)  # picks up demos, replays and models
     assert again.exit_code == 0, again.output
     rerun = json.loads((tmp_path / "run" / "results.json").read_text())
     assert rerun["mode_accuracy"] == results["mode_accuracy"]
-    assert (tmp_path / "run" / "model" / "train_state.json").read_bytes() == state  # not trained again
+    assert training_states() == states  # not trained again
     # the times and attempts of the work found done are those it took, not those of reading it back
     for key in ("demo_seconds", "demo_attempts", "replay_seconds"):
         assert rerun[key] == results[key] and results[key] > 0, key

@@ -89,16 +89,22 @@ def init_final_loss(log_beliefs: torch.Tensor, lengths: torch.Tensor, final: tor
     return -(first.mean(-1) + (last * weight).sum(-1) / weight.sum().clamp_min(1))
 
 
-def dynamics_loss(beliefs: torch.Tensor, deltas: torch.Tensor, predicted: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """``L_dyn`` (Eq. 3): squared error of ``phi(s_t)^T psi(s_t - s_{t-1})`` against
-    ``s_{t+1} - s_t``, averaged over the steps 1..T-2 whose next step is valid.
+def dynamics_steps(mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(n, t)``, ``(M,)`` each: the steps ``1 <= t <= T-2`` whose next step is valid, where
+    L_dyn is evaluated (``mask: (N, T) bool``). psi runs on these alone, not on padding."""
+    n, t = mask[:, 2:].nonzero(as_tuple=True)
+    return n, t + 1
 
-    ``beliefs: (H, N, T, K)``; ``deltas: (N, T-1, D)`` normalised ``s_{t+1} - s_t``;
-    ``predicted: (H, N, T-2, K, D)``, each mode's prediction from ``deltas[:, :-1]``."""
-    mixed = (beliefs[:, :, 1:-1, :, None] * predicted).sum(-2)
-    error = ((mixed - deltas[None, :, 1:]) ** 2).mean(-1)
-    valid = mask[:, 2:].to(error.dtype)
-    return (error * valid).sum((1, 2)) / valid.sum().clamp_min(1)
+
+def dynamics_loss(beliefs: torch.Tensor, targets: torch.Tensor, predicted: torch.Tensor) -> torch.Tensor:
+    """``L_dyn`` (Eq. 3): squared error of ``phi(s_t)^T psi(s_t - s_{t-1})`` against
+    ``s_{t+1} - s_t``, averaged over the M steps of :func:`dynamics_steps`, ``(H,)``.
+
+    ``beliefs: (H, M, K)`` at those steps; ``targets: (M, D)`` normalised ``s_{t+1} - s_t``;
+    ``predicted: (H, M, K, D)``, each mode's prediction."""
+    mixed = (beliefs[..., None] * predicted).sum(-2)
+    error = ((mixed - targets) ** 2).mean(-1)
+    return error.sum(-1) / max(error.shape[-1], 1)
 
 
 def initial_mode_prior(logits: torch.Tensor) -> torch.Tensor:
@@ -147,7 +153,8 @@ def total_loss(log_beliefs: torch.Tensor, feasibility: torch.Tensor, mask: torch
                failures_keep_final: bool = True, log_failures: bool = False) -> dict[str, torch.Tensor]:
     """All terms and their weighted sum, each ``(H,)``.  ``log_beliefs: (H, N, T, K)``,
     log-softmax outputs of the classifier;
-    ``dynamics``: ``(deltas, predicted)`` of :func:`dynamics_loss`, when lambda_d is used.
+    ``dynamics``: ``((n, t), targets, predicted)``, the steps of :func:`dynamics_steps` and
+    the rest of :func:`dynamics_loss`'s arguments, when lambda_d is used.
 
     ``failures_keep_final``: the paper's assumption that perturbations leave the final
     state in the final mode, so L_final covers every trajectory (true of 2D navigation).
@@ -166,6 +173,7 @@ def total_loss(log_beliefs: torch.Tensor, feasibility: torch.Tensor, mask: torch
     terms["total"] = (weights.success * terms["succ"] + weights.failure * terms["fail"]
                       + weights.init_final * terms["init_final"])
     if dynamics is not None:
-        terms["dyn"] = dynamics_loss(log_beliefs.exp(), *dynamics, mask)
+        (n, t), targets, predicted = dynamics
+        terms["dyn"] = dynamics_loss(log_beliefs[:, n, t].exp(), targets, predicted)
         terms["total"] = terms["total"] + weights.dynamics * terms["dyn"]
     return terms

@@ -128,11 +128,21 @@ class DynamicsModel(nn.Module):
         self.bias = nn.Parameter(torch.zeros(heads, num_modes, dim))
 
     def forward(self, deltas: torch.Tensor, states: torch.Tensor) -> torch.Tensor:
-        """``deltas: (N, T, D)``, ``states: (N, T, D)`` -> ``(H, N, T, K, D)``."""
-        predicted = torch.einsum("hkde,nte->hntkd", self.weight, deltas)
+        """``deltas: (..., D)``, ``states: (..., D)`` -> ``(H, ..., K, D)``.
+
+        One matmul of ``[d, s, 1]`` with ``[A, B, c]`` per hypothesis: a fifth of the time
+        of an einsum per term (README, "Training speed")."""
+        lead, dim = deltas.shape[:-1], deltas.shape[-1]
+        parts = [self.weight, self.bias[..., None]]
+        inputs = [deltas, torch.ones_like(deltas[..., :1])]
         if self.state_weight is not None:
-            predicted = predicted + torch.einsum("hkde,nte->hntkd", self.state_weight, states)
-        return predicted + self.bias[:, None, None]
+            parts.insert(1, self.state_weight)
+            inputs.insert(1, states)
+        maps = torch.cat(parts, -1)  # (H, K, D, E)
+        heads, modes = maps.shape[:2]
+        flat = torch.cat(inputs, -1).reshape(-1, maps.shape[-1])  # (L, E)
+        predicted = torch.matmul(flat, maps.reshape(heads, modes * dim, -1).transpose(1, 2))  # (H, L, K D)
+        return predicted.reshape(heads, *lead, modes, dim)
 
     def keep_head(self, head: int) -> DynamicsModel:
         single = DynamicsModel(1, self.weight.shape[1], self.weight.shape[2], self.state_weight is not None)

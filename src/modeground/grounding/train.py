@@ -41,7 +41,8 @@ from safetensors.torch import load_file, save_file
 from modeground.data import TrajectorySet
 from modeground.errors import InputError
 from modeground.evaluate import predicted_success
-from modeground.grounding.losses import LossWeights, initial_mode_prior, outcome_loss, outcome_rates, total_loss
+from modeground.grounding.losses import (LossWeights, dynamics_steps, initial_mode_prior, outcome_loss, outcome_rates,
+                                         total_loss)
 from modeground.grounding.model import ClassifierConfig, DynamicsModel, ModeClassifier
 from modeground.io import atomic_path, json_form, with_defaults, write_json_atomic
 
@@ -160,9 +161,10 @@ class _Batchable:
                log_failures: bool = False) -> dict[str, torch.Tensor]:
         pair = None
         if dynamics is not None:
-            deltas = self.deltas[index]
+            n, t = dynamics_steps(self.mask[index])
+            rows = torch.arange(len(self), device=self.mask.device)[index][n]
             # psi at step t sees s_t - s_{t-1} and s_t, and predicts s_{t+1} - s_t
-            pair = (deltas, dynamics(deltas[:, :-1], self.positions[index][:, 1:-1]))
+            pair = ((n, t), self.deltas[rows, t], dynamics(self.deltas[rows, t - 1], self.positions[rows, t]))
         return total_loss(self.log_beliefs(model, index), feasibility, self.mask[index], self.success[index],
                           self.lengths[index], weights, pair, failures_keep_final, log_failures)
 
