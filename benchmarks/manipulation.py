@@ -3,11 +3,14 @@
     python benchmarks/manipulation.py table --tasks lift can square --out bench/robosuite.json
     python benchmarks/manipulation.py throughput --task lift --replays 40
     python benchmarks/manipulation.py show --out bench/robosuite.json   # the README's table
+    python benchmarks/manipulation.py step --run bench/robosuite_square_0
 
 ``table`` runs ``modeground run robosuite`` per task (defaults: 10 demos, 200 replays,
 2 workers) into bench/robosuite_<task>/ and records its results and wall time; rows
 already in --out are skipped. ``throughput`` compares, in one process, the step rate of
-one simulator with that of the worker pool.
+one simulator with that of the worker pool. ``step`` times, in one process, a training
+step of the race (all hypotheses) on a run directory's demos and replays with and without
+the dynamics loss: psi's share of training.
 """
 
 from __future__ import annotations
@@ -94,6 +97,40 @@ def throughput(args) -> None:
           f"start-up left out {steady[args.workers] / (args.workers * steady[1]):.2f}")
 
 
+def step(args) -> None:
+    import torch
+
+    from modeground.envs.manipulation.dataset import load_episodes, to_trajectory_set
+    from modeground.envs.manipulation.tasks import get_task
+    from modeground.grounding.train import Trainer
+    from modeground.pipeline_manipulation import manipulation_train_config
+    from modeground.spec import TaskSpec
+
+    task = get_task(json.loads((args.run / "config.json").read_text())["task"])
+    spec = TaskSpec.load(args.run / "spec.json")
+    episodes = load_episodes(task, args.run / "demos.hdf5") + load_episodes(task, args.run / "replays.hdf5")
+    data = to_trajectory_set(task, episodes).select_features(spec.features)
+    config = manipulation_train_config()
+    trainer = Trainer(data, spec.feasibility_matrix(), config)
+    batch = torch.arange(config.batch_size)
+
+    def seconds(dynamics) -> float:
+        def once():
+            trainer.optimizer.zero_grad()
+            trainer.data.losses(trainer.model, trainer.feasibility, config.weights, batch, dynamics,
+                                config.failures_keep_final)["total"].sum().backward()
+        once()  # warm-up
+        started = time.perf_counter()
+        for _ in range(args.repeats):
+            once()
+        return (time.perf_counter() - started) / args.repeats
+
+    without, with_psi = seconds(None), seconds(trainer.dynamics)
+    print(f"{task.name}: {len(data)} trajectories, {config.hypotheses} hypotheses, batch {config.batch_size}, "
+          f"{torch.get_num_threads()} threads: step {1000 * without:.0f} ms without psi, "
+          f"{1000 * with_psi:.0f} ms with it ({with_psi / without:.2f}x)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     sub = parser.add_subparsers(dest="command", required=True)
@@ -109,8 +146,11 @@ def main() -> None:
     p.add_argument("--task", default="lift")
     p.add_argument("--replays", type=int, default=40)
     p.add_argument("--workers", type=int, default=2)
+    r = sub.add_parser("step")
+    r.add_argument("--run", type=Path, required=True)
+    r.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
-    {"table": table, "show": show, "throughput": throughput}[args.command](args)
+    {"table": table, "show": show, "throughput": throughput, "step": step}[args.command](args)
 
 
 if __name__ == "__main__":
