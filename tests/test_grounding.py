@@ -51,6 +51,28 @@ def test_dynamics_model_learns_a_spring_through_its_state_term():
     assert fixed_point == pytest.approx(3.0, abs=0.05)
 
 
+def test_training_dynamics_loss_pairs_each_change_with_the_next_and_skips_padding():
+    # s_t = t^2 accelerates, so psi = "keep moving as before" misses by s_{t+1} - 2 s_t + s_{t-1};
+    # the second trajectory stops at 5 steps and is padded with its last state
+    from modeground.data import TrajectorySet
+    from modeground.grounding.train import _Batchable
+
+    squares = (np.arange(8, dtype=np.float32) ** 2)[:, None]
+    states = np.stack([squares, np.where(np.arange(8)[:, None] < 5, squares, squares[4])])
+    data = TrajectorySet(states, np.array([True, True]), np.array([8, 5]), ("x",))
+    batch = _Batchable.of(data, torch.device("cpu"), with_deltas=True)
+    model = ModeClassifier(ClassifierConfig(1, 1, (4,)))
+    psi = DynamicsModel(heads=1, num_modes=1, dim=1, with_state=False)
+    dyn = batch.losses(model, torch.zeros(1, 1), LossWeights(dynamics=1.0), dynamics=psi)["dyn"]
+    d = batch.deltas[..., 0]  # (N, T-1): normalised s_{t+1} - s_t
+    misses = [(d[0, t] - d[0, t - 1]) ** 2 for t in range(1, 7)] + [(d[1, t] - d[1, t - 1]) ** 2 for t in range(1, 4)]
+    assert dyn.item() == pytest.approx(torch.stack(misses).mean().item(), rel=1e-6)
+    with torch.no_grad():  # a constant pull of one normalised step, the second difference, fits exactly
+        psi.bias.fill_(float(d[0, 1] - d[0, 0]))
+    dyn = batch.losses(model, torch.zeros(1, 1), LossWeights(dynamics=1.0), dynamics=psi)["dyn"]
+    assert dyn.item() == pytest.approx(0.0, abs=1e-10)
+
+
 def test_no_dynamics_state_ablation_trains_the_papers_psi(small_problem):
     from dataclasses import replace
 

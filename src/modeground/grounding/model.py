@@ -130,8 +130,8 @@ class DynamicsModel(nn.Module):
     def forward(self, deltas: torch.Tensor, states: torch.Tensor) -> torch.Tensor:
         """``deltas: (..., D)``, ``states: (..., D)`` -> ``(H, ..., K, D)``.
 
-        One matmul of ``[d, s, 1]`` with ``[A, B, c]`` per hypothesis: a fifth of the time
-        of an einsum per term (README, "Training speed")."""
+        One matmul of ``[d, s, 1]`` with ``[A, B, c]`` per hypothesis (README, "Training
+        speed")."""
         lead, dim = deltas.shape[:-1], deltas.shape[-1]
         parts = [self.weight, self.bias[..., None]]
         inputs = [deltas, torch.ones_like(deltas[..., :1])]
