@@ -8,8 +8,9 @@
 ``table`` runs ``modeground run robosuite`` per task (defaults: 10 demos, 200 replays,
 2 workers) into bench/robosuite_<task>/ and records its results and wall time; rows
 already in --out are skipped. ``throughput`` compares, in one process, the step rate of
-one simulator with that of the worker pool. ``step`` times, in one process, a training
-step of the race (all hypotheses) on a run directory's demos and replays with and without
+one simulator with that of the worker pool. ``step`` times, in one process, the forward
+and backward pass of one race batch's losses (all hypotheses; the outcome loss, the prior
+and the optimizer step left out) on a run directory's demos and replays, with and without
 the dynamics loss: psi's share of training.
 """
 

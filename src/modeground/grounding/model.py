@@ -133,11 +133,12 @@ class DynamicsModel(nn.Module):
         One matmul of ``[d, s, 1]`` with ``[A, B, c]`` per hypothesis (README, "Training
         speed")."""
         lead, dim = deltas.shape[:-1], deltas.shape[-1]
-        parts = [self.weight, self.bias[..., None]]
-        inputs = [deltas, torch.ones_like(deltas[..., :1])]
+        parts, inputs = [self.weight], [deltas]
         if self.state_weight is not None:
-            parts.insert(1, self.state_weight)
-            inputs.insert(1, states)
+            parts.append(self.state_weight)
+            inputs.append(states)
+        parts.append(self.bias[..., None])
+        inputs.append(torch.ones_like(deltas[..., :1]))
         maps = torch.cat(parts, -1)  # (H, K, D, E)
         heads, modes = maps.shape[:2]
         flat = torch.cat(inputs, -1).reshape(-1, maps.shape[-1])  # (L, E)
