@@ -191,6 +191,33 @@ def test_restarts_keep_the_lowest_final_loss(small_problem, tmp_path):
     assert all((tmp_path / f"restart_{r}" / "train_state.json").is_file() for r in range(3))
 
 
+def test_resumed_restarts_reuse_a_one_restart_training(small_problem, tmp_path):
+    from dataclasses import replace
+
+    task, _, data = small_problem
+    single = TrainConfig(hypotheses=2, race_epochs=3, epochs=8, batch_size=100, seed=4)
+    feasibility = task.spec().feasibility_matrix()
+    x = torch.randn(20, 2)
+
+    def train(config, folder):
+        ticks = []
+        model, summary = train_classifier(data, feasibility, config, workdir=tmp_path / folder, resume=True,
+                                          progress=lambda epoch, stats: ticks.append(epoch))
+        return model(x), ticks, summary
+
+    alone, ticks, _ = train(single, "one")
+    assert ticks == list(range(1, 9))
+    both, ticks, summary = train(replace(single, restarts=2), "one")
+    assert ticks == list(range(9, 17))  # restart 0 is the one-restart run: only restart 1 trains
+    fresh, _, fresh_summary = train(replace(single, restarts=2), "two")
+    assert torch.allclose(both, fresh, atol=1e-6) and summary["restarts"] == fresh_summary["restarts"]
+    back, ticks, _ = train(single, "two")
+    assert ticks == [] and torch.allclose(back, alone, atol=1e-6)  # and restart 0 back as the one-restart run
+    train(single, "other")
+    _, ticks, _ = train(replace(single, lr=single.lr / 2, restarts=2), "other")
+    assert ticks == list(range(1, 17))  # made with other settings: trained afresh
+
+
 def test_learning_rate_schedule():
     config = TrainConfig(lr=1.0, warmup_epochs=2, race_epochs=4, epochs=10, final_lr_fraction=0.0)
     assert learning_rate(config, 0) == 0.5 and learning_rate(config, 3) == 1.0

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -454,20 +455,42 @@ def train_classifier(data: TrajectorySet, feasibility: np.ndarray, config: Train
     each train to the end, in ``workdir/restart_r``, and the one with the lowest final
     training loss is kept. Why: at the race a hypothesis that merged two modes can lead
     every other of its seed (Square, README), though the right grounding ends lower;
-    another seed's race finds it. ``progress`` counts epochs over all restarts."""
+    another seed's race finds it. ``progress`` counts epochs over all restarts. Resumed,
+    a one-restart state in ``workdir`` serves as restart 0, and restart 0's state as the
+    one-restart training (:func:`_reuse_state`)."""
     if config.restarts == 1:
+        if resume and workdir:
+            _reuse_state(Path(workdir) / "restart_0", Path(workdir), config)
         return _train_once(data, feasibility, config, workdir, resume, progress)
     runs = []
     for r in range(config.restarts):
         tick = (lambda epoch, stats, done=r * config.epochs: progress(done + epoch, stats)) if progress else None
-        runs.append(_train_once(data, feasibility, replace(config, seed=config.seed + r, restarts=1),
-                                Path(workdir) / f"restart_{r}" if workdir else None, resume, tick))
+        restart = replace(config, seed=config.seed + r, restarts=1)
+        directory = Path(workdir) / f"restart_{r}" if workdir else None
+        if resume and directory and r == 0:
+            _reuse_state(Path(workdir), directory, restart)
+        runs.append(_train_once(data, feasibility, restart, directory, resume, tick))
     losses = [summary["final_losses"]["total"] for _, summary in runs]
     kept = int(np.argmin(losses))
     model, summary = runs[kept]
     summary = {**summary, "train_seconds": sum(s["train_seconds"] for _, s in runs), "kept_restart": kept,
                "restarts": [{"seed": config.seed + r, "final_loss": loss} for r, loss in enumerate(losses)]}
     return model, summary
+
+
+def _reuse_state(source: Path, target: Path, config: TrainConfig) -> None:
+    """Copies the training state saved in ``source`` to ``target`` where ``target`` has none
+    and ``source``'s was made with ``config``. A one-restart training and restart 0 of
+    several are the same run (seed and settings), so changing ``restarts`` in a folder
+    keeps that work instead of repeating it."""
+    if (target / "train_state.json").is_file() or not (source / "train_state.json").is_file():
+        return
+    saved = json.loads((source / "train_state.json").read_text())["config"]
+    if with_defaults(saved, json_form(TrainConfig())) != json_form(config):
+        return  # made otherwise: target trains afresh, as with no state at all
+    for name in ("train_state.safetensors", "train_state.json"):  # the json last: it marks a state complete
+        with atomic_path(target / name) as tmp:
+            shutil.copyfile(source / name, tmp)
 
 
 def _train_once(data: TrajectorySet, feasibility: np.ndarray, config: TrainConfig, workdir: str | Path | None,
