@@ -18,18 +18,29 @@ def small_nav_config() -> NavRunConfig:
                    refine=RefineConfig(rounds=2, epochs=2, batch_size=100))
 
 
+def _stop_at(stage: str, epoch: int):
+    def progress(name, done, total, *note):
+        if (name, done) == (stage, epoch):
+            raise KeyboardInterrupt
+    return progress
+
+
 def test_resumed_run_takes_the_finished_rounds(tmp_path, monkeypatch):
     task, config = generate_task(3, 1), small_nav_config()
+    config = replace(config, refine=replace(config.refine, epochs=4))  # a checkpoint every epoch
     whole = run_nav(task, config, tmp_path / "whole")
     interrupted = tmp_path / "interrupted"
-    shutil.copytree(tmp_path / "whole", interrupted)
-    shutil.rmtree(interrupted / "model" / "rounds" / "round_2")  # stopped during the second round
-    (interrupted / "results.json").unlink()
-    tuned = []
+    with pytest.raises(KeyboardInterrupt):
+        run_nav(task, config, interrupted, progress=_stop_at("refine 2", 3))
+    assert (interrupted / "model" / "rounds" / "round_2" / "fine_tune" / "train_state.json").is_file()
+    tuned, ticks = [], []
     fine_tune = pipeline.fine_tune
     monkeypatch.setattr(pipeline, "fine_tune", lambda *args, **kw: tuned.append(1) or fine_tune(*args, **kw))
-    resumed = run_nav(task, config, interrupted, resume=True)
-    assert len(tuned) == 1  # only the unfinished round is trained again
+    resumed = run_nav(task, config, interrupted, resume=True, progress=lambda name, done, total, *note:
+                      name.startswith("refine") and ticks.append((name, done)))
+    assert len(tuned) == 1  # only the unfinished round is trained again, from its checkpoint at epoch 2
+    assert ticks == [("refine 2", 3), ("refine 2", 4)]
+    assert not (interrupted / "model" / "rounds" / "round_2" / "fine_tune").exists()
     assert (resumed["mode_overlap"], resumed["mode_miou"]) == (whole["mode_overlap"], whole["mode_miou"])
     model_bytes = [(run / "model" / "model.safetensors").read_bytes() for run in (interrupted, tmp_path / "whole")]
     assert model_bytes[0] == model_bytes[1]

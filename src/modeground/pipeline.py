@@ -202,8 +202,9 @@ def _refine(task: PolygonTask, spec: TaskSpec, demos: TrajectorySet, data: Traje
     fine-tuning on every replay so far; the refined model replaces the saved one, and its
     ``train.json`` gains the rounds.  Each finished round leaves its model and record in
     ``out/rounds/round_N/``; ``resume`` takes those instead of repeating them (a round's
-    replays follow from the model before it and the seed, so they are drawn again), which
-    ends with the same model as an uninterrupted run."""
+    replays follow from the model before it and the seed, so they are drawn again), and
+    continues an unfinished round's fine-tuning from its checkpoint (``round_N/fine_tune/``),
+    which ends with the same model as an uninterrupted run."""
     started = time.perf_counter()
     xs, ys, grid = task.grid()
     settings = _refine_settings(config)
@@ -227,13 +228,17 @@ def _refine(task: PolygonTask, spec: TaskSpec, demos: TrajectorySet, data: Traje
             continue
         tick = None if progress is None else (
             lambda epoch, stats, r=round_: progress(f"refine {r + 1}", epoch, config.refine.epochs))
+        checkpoint = done / "fine_tune"
+        _check_settings(checkpoint / "settings.json", settings)
+        write_json_atomic(checkpoint / "settings.json", {"settings": settings})
         model, losses = fine_tune(model, data.select_features(spec.features), feasibility,
-                                  config.train, config.refine, progress=tick)
+                                  config.train, config.refine, progress=tick, workdir=checkpoint, resume=resume)
         rounds.append({"boundary_points": len(probes.points), "replays": len(data),
                        "raw_success_fraction": report.raw_success_fraction,
                        "seconds": time.perf_counter() - round_started, "final_losses": losses})
         model.save(done)
         write_json_atomic(done / "round.json", {"settings": settings, "record": rounds[-1]})
+        shutil.rmtree(checkpoint)
     model.save(out)
     seconds = time.perf_counter() - started  # this call's, as train_seconds is the resumed training's
     trained = json.loads((out / "train.json").read_text())
@@ -252,11 +257,19 @@ def _finished_round(directory: Path, settings: dict) -> tuple[ModeClassifier, di
     """The model and record a finished round left in ``directory``, or None."""
     if not (directory / "round.json").is_file():
         return None
-    saved = json.loads((directory / "round.json").read_text())
+    _check_settings(directory / "round.json", settings)
+    return ModeClassifier.load(directory), json.loads((directory / "round.json").read_text())["record"]
+
+
+def _check_settings(path: Path, settings: dict) -> None:
+    """Refuses a resume whose settings differ from those ``path`` saved (a finished round's
+    ``round.json`` or an unfinished one's ``settings.json``), if it exists."""
+    if not path.is_file():
+        return
+    saved = json.loads(path.read_text())
     if with_defaults(saved["settings"], _refine_settings(NavRunConfig())) != settings:
         raise InputError("the saved refinement rounds were made with other settings; "
-                         "rerun without --resume or with the same settings", str(directory))
-    return ModeClassifier.load(directory), saved["record"]
+                         "rerun without --resume or with the same settings", str(path.parent))
 
 
 def _evaluate_policies(task: PolygonTask, model, spec: TaskSpec, demos: TrajectorySet, config: NavRunConfig,

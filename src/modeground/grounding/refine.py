@@ -8,6 +8,7 @@ for one side of it and not the other, so its label says which side the point is 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -53,14 +54,16 @@ def boundary_sides(predicted: np.ndarray) -> np.ndarray:
 
 
 def fine_tune(model: ModeClassifier, data: TrajectorySet, feasibility: np.ndarray, base: TrainConfig,
-              config: RefineConfig, progress: Callable[[int, dict], None] | None = None
-              ) -> tuple[ModeClassifier, dict[str, float]]:
+              config: RefineConfig, progress: Callable[[int, dict], None] | None = None,
+              workdir: Path | None = None, resume: bool = False) -> tuple[ModeClassifier, dict[str, float]]:
     """Continues training the one-hypothesis ``model`` on ``data`` with the losses of
     ``base``, at the full success weight, for ``config.epochs`` with a short warm-up;
-    returns the tuned model and its loss terms on ``data``."""
+    returns the tuned model and its loss terms on ``data``. With ``workdir`` it checkpoints
+    there four times, and ``resume`` continues from the last checkpoint."""
     tuned = replace(base, hidden=model.config.hidden, hypotheses=1, race_epochs=0, epochs=config.epochs,
-                    lr=config.lr, batch_size=config.batch_size, warmup_epochs=2, success_weight_start=None)
-    trainer = Trainer(data, feasibility, tuned)
+                    lr=config.lr, batch_size=config.batch_size, warmup_epochs=2, success_weight_start=None,
+                    checkpoint_every=max(1, config.epochs // 4))
+    trainer = Trainer(data, feasibility, tuned, workdir)
     trainer.model.load_state_dict(model.state_dict())
-    tuned_model = trainer.run(progress=progress)
+    tuned_model = trainer.run(resume=resume, progress=progress)
     return tuned_model.cpu(), {k: float(v[0]) for k, v in trainer.full_losses().items()}
