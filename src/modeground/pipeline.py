@@ -257,19 +257,19 @@ def _finished_round(directory: Path, settings: dict) -> tuple[ModeClassifier, di
     """The model and record a finished round left in ``directory``, or None."""
     if not (directory / "round.json").is_file():
         return None
-    _check_settings(directory / "round.json", settings)
-    return ModeClassifier.load(directory), json.loads((directory / "round.json").read_text())["record"]
+    return ModeClassifier.load(directory), _check_settings(directory / "round.json", settings)["record"]
 
 
-def _check_settings(path: Path, settings: dict) -> None:
-    """Refuses a resume whose settings differ from those ``path`` saved (a finished round's
-    ``round.json`` or an unfinished one's ``settings.json``), if it exists."""
+def _check_settings(path: Path, settings: dict) -> dict:
+    """What ``path`` saved (a finished round's ``round.json`` or an unfinished one's
+    ``settings.json``; empty if there is none), refusing a resume with other settings."""
     if not path.is_file():
-        return
+        return {}
     saved = json.loads(path.read_text())
     if with_defaults(saved["settings"], _refine_settings(NavRunConfig())) != settings:
         raise InputError("the saved refinement rounds were made with other settings; "
                          "rerun without --resume or with the same settings", str(path.parent))
+    return saved
 
 
 def _evaluate_policies(task: PolygonTask, model, spec: TaskSpec, demos: TrajectorySet, config: NavRunConfig,

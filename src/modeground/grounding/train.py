@@ -423,7 +423,7 @@ class Trainer:
     def _load_state(self) -> None:
         meta = json.loads((self.workdir / "train_state.json").read_text())
         config = json_form(self.config)
-        saved = with_defaults(meta["config"], json_form(TrainConfig()))
+        saved = _saved_config(meta)
         if saved != config:
             differ = sorted(k for k in saved.keys() | config.keys() if saved.get(k) != config.get(k))
             raise InputError(f"the saved training state was made with other settings (differing: {', '.join(differ)}); "
@@ -443,6 +443,12 @@ class Trainer:
         self.generator.set_state(tensors["rng"])
         self.epoch, self.kept_head, self.history = meta["epoch"], meta["kept_head"], meta["history"]
         self.seconds_before = meta.get("seconds", 0.0)  # states saved before it was recorded: unknown
+
+
+def _saved_config(meta: dict) -> dict:
+    """A ``train_state.json``'s settings as ``json_form`` of a ``TrainConfig``, with the
+    defaults of settings added since it was saved."""
+    return with_defaults(meta["config"], json_form(TrainConfig()))
 
 
 def train_classifier(data: TrajectorySet, feasibility: np.ndarray, config: TrainConfig,
@@ -485,8 +491,7 @@ def _reuse_state(source: Path, target: Path, config: TrainConfig) -> None:
     keeps that work instead of repeating it."""
     if (target / "train_state.json").is_file() or not (source / "train_state.json").is_file():
         return
-    saved = json.loads((source / "train_state.json").read_text())["config"]
-    if with_defaults(saved, json_form(TrainConfig())) != json_form(config):
+    if _saved_config(json.loads((source / "train_state.json").read_text())) != json_form(config):
         return  # made otherwise: target trains afresh, as with no state at all
     for name in ("train_state.safetensors", "train_state.json"):  # the json last: it marks a state complete
         with atomic_path(target / name) as tmp:
