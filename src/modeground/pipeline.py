@@ -257,7 +257,8 @@ def _finished_round(directory: Path, settings: dict) -> tuple[ModeClassifier, di
     """The model and record a finished round left in ``directory``, or None."""
     if not (directory / "round.json").is_file():
         return None
-    return ModeClassifier.load(directory), _check_settings(directory / "round.json", settings)["record"]
+    record = _check_settings(directory / "round.json", settings)["record"]
+    return ModeClassifier.load(directory), record
 
 
 def _check_settings(path: Path, settings: dict) -> dict:
