@@ -248,6 +248,21 @@ def test_kmeans_baseline_orders_clusters_by_time(small_problem):
     assert (modes[:, -1] == 2).all()  # every demo ends in the goal polygon, the latest cluster
 
 
+def test_kmeans_baseline_leaves_padding_out(small_problem):
+    from modeground.baselines.kmeans import KMeansSegmenter
+
+    _, demos, _ = small_problem
+    states = demos.states.copy()
+    lengths = np.linspace(states.shape[1], states.shape[1] // 3, len(states)).astype(int)
+    garbage = states.copy()
+    for i, n in enumerate(lengths):
+        states[i, n:] = states[i, n - 1]  # padding as TrajectorySet pads: the last row repeated
+        garbage[i, n:] = 1e3
+    padded = KMeansSegmenter(3, seed=0).fit(states, lengths).centres
+    np.testing.assert_array_equal(KMeansSegmenter(3, seed=0).fit(garbage, lengths).centres, padded)
+    assert np.abs(padded).max() < 1e2
+
+
 def test_success_weight_ramp_is_geometric():
     config = TrainConfig(weights=LossWeights(success=1000.0, failure=2.0), success_weight_start=10.0, anneal_epochs=20)
     assert loss_weights(config, 0).success == pytest.approx(10.0)

@@ -22,12 +22,17 @@ class KMeansSegmenter:
         self.seed = seed
         self.centres: np.ndarray | None = None  # (K, D), row k = mode k
 
-    def fit(self, demos: np.ndarray) -> KMeansSegmenter:
-        """``demos: (M, T, D)`` successful demonstrations."""
+    def fit(self, demos: np.ndarray, lengths: np.ndarray | None = None) -> KMeansSegmenter:
+        """``demos: (M, T, D)`` successful trajectories, ``lengths: (M,)`` their valid steps
+        (all T by default). Padding is left out of the clusters and of the time order:
+        padded rows repeat a trajectory's last state, which would weigh the short
+        trajectories' ends as often as they are short."""
         m, t, d = demos.shape
+        lengths = np.full(m, t) if lengths is None else np.asarray(lengths)
+        valid = np.arange(t)[None] < lengths[:, None]
+        progress = (np.arange(t)[None] / np.maximum(lengths[:, None] - 1, 1))[valid]
         kmeans = KMeans(self.num_modes, init="k-means++", n_init=10, random_state=self.seed)
-        labels = kmeans.fit_predict(demos.reshape(-1, d)).reshape(m, t)
-        progress = np.broadcast_to(np.linspace(0, 1, t), (m, t))
+        labels = kmeans.fit_predict(demos[valid])
         mean_time = np.array([progress[labels == k].mean() for k in range(self.num_modes)])
         self.centres = kmeans.cluster_centers_[np.argsort(mean_time)]
         return self
