@@ -1,4 +1,5 @@
 import json
+import time
 
 import numpy as np
 import pytest
@@ -168,6 +169,10 @@ def test_resume_matches_uninterrupted(small_problem, tmp_path):
     x = torch.randn(20, 2)
     assert torch.allclose(resumed(x), straight(x), atol=1e-6)
     assert 1000 < trainer.seconds < 1000 + 60
+    finished = Trainer(data, feasibility, config, workdir=tmp_path)
+    time.sleep(0.2)  # reading a finished training back adds nothing to its time
+    finished.run(resume=True)
+    assert finished.seconds == pytest.approx(json.loads((tmp_path / "train_state.json").read_text())["seconds"], abs=0.1)
 
 
 def test_restarts_keep_the_lowest_final_loss(small_problem, tmp_path):

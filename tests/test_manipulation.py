@@ -261,7 +261,7 @@ def test_run_robosuite_end_to_end_and_rerun(tmp_path):
     # the times and attempts of the work found done are those it took, not those of reading it back
     for key in ("demo_seconds", "demo_attempts", "replay_seconds"):
         assert rerun[key] == results[key] and results[key] > 0, key
-    assert rerun["train_seconds"] >= 0.5 * results["train_seconds"]
+    assert rerun["train_seconds"] == pytest.approx(results["train_seconds"], abs=0.05)
     other = runner.invoke(app, [*args[:7], "5", *args[8:]])
     assert other.exit_code == 2 and "holds 4 replays" in other.output
 

@@ -295,6 +295,8 @@ class Trainer:
         if resume and self.workdir and (self.workdir / "train_state.json").is_file():
             self._load_state()
         finished_before = self.epoch >= self.config.epochs and self.kept_head is not None
+        if finished_before:
+            self.started = time.perf_counter()  # reading finished work back is not part of its time
         while self.epoch < self.config.epochs:
             if self.epoch == self.config.race_epochs and self.kept_head is None:
                 self._keep_best()
@@ -502,8 +504,9 @@ def _train_once(data: TrajectorySet, feasibility: np.ndarray, config: TrainConfi
                 resume: bool, progress: Callable[[int, dict], None] | None) -> tuple[ModeClassifier, dict]:
     trainer = Trainer(data, feasibility, config, workdir)
     model = trainer.run(resume=resume, progress=progress)
+    seconds = trainer.seconds  # as saved with the last state: the losses below are a report
     final = {k: float(v[0]) for k, v in trainer.full_losses().items()}
-    summary = {"train_seconds": trainer.seconds, "epochs": trainer.epoch,
+    summary = {"train_seconds": seconds, "epochs": trainer.epoch,
                "final_losses": final, "history": trainer.history, "device": str(trainer.device)}
     if trainer.data.onsets is not None:
         with torch.no_grad():
