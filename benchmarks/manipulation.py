@@ -2,7 +2,7 @@
 
     python benchmarks/manipulation.py table --tasks lift can square --out bench/robosuite.json
     python benchmarks/manipulation.py throughput --task lift --replays 40
-    python benchmarks/manipulation.py show --out bench/robosuite.json   # the README's table
+    python benchmarks/manipulation.py show --out bench/robosuite.json   # the README's Table 2
     python benchmarks/manipulation.py step --run bench/robosuite_square_0
 
 ``table`` runs ``modeground run robosuite`` per task (defaults: 10 demos, 200 replays,

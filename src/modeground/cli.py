@@ -102,7 +102,8 @@ def augment(task: Path = typer.Option(..., help="task file"), demos: Path = type
 
 
 _RESTARTS_HELP = "independent races (seeds seed, seed+1, ...) trained to the end; the lowest final training loss is kept (default 1; run robosuite: 2)"
-_FAILURE_LOSS_HELP = "L_fail: 'paper' (clipped at -1, weight 1) or 'log' (max(0, -log E), weight 0.5; README)"
+_FAILURE_LOSS_HELP = ("L_fail: 'paper' (clipped at -1, weight 1) or 'log' (max(0, -log E), weight 0.5; "
+                      "docs/nav-measurements.md)")
 
 
 def _train_config(seed: int, epochs: Optional[int], hypotheses: Optional[int], base=None,

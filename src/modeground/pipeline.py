@@ -91,7 +91,7 @@ def evaluate_grounding(task: PolygonTask, model: Segmenter, spec: TaskSpec,
 
 
 def nav_train_config() -> TrainConfig:
-    """The training defaults of ``run nav``, for its 4000 replays (README, "Training, as
+    """The training defaults of ``run nav``, for its 4000 replays (docs/nav-measurements.md, "Training, as
     measured"): 2400 updates in 60 epochs of 40 batches (``TrainConfig`` has 6000 for
     1000 trajectories; the boundary probes that follow decide most boundaries, but after 40
     epochs a spill of the goal can outlast them), its race of 400 updates, the success-weight

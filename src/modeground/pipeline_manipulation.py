@@ -35,13 +35,13 @@ from modeground.robomimic import write_trajectories
 
 
 def manipulation_train_config() -> TrainConfig:
-    """The training defaults for manipulation (README, "Manipulation"): the dynamics loss
+    """The training defaults for manipulation (docs/manipulation-measurements.md): the dynamics loss
     (lambda_d 10) places the reach/contact boundary that no success label constrains;
     the outcome loss places the modes where letting go succeeds; the initial-mode prior
     on training states keeps unconstrained states in mode 0; a failure may end outside
     the final mode (a dropped object); the race keeps the hypothesis with the lowest
     training loss, dynamics and outcomes included; two restarts, the lower final loss
-    kept, since a race can keep a merged grounding (README, "Restarts")."""
+    kept, since a race can keep a merged grounding (docs/manipulation-measurements.md, "Restarts")."""
     return TrainConfig(epochs=200, race_epochs=30, anneal_epochs=30, batch_size=50, failures_keep_final=False,
                        prior_on_states=True, race_by="loss", restarts=2,
                        weights=LossWeights(success=300.0, failure=1.0, init_final=1.0, dynamics=10.0,

@@ -35,8 +35,8 @@ GRIPPER_TRAVEL_STEPS = 10  # the command moves the fingers 0.2 per step: fully o
 @dataclass(frozen=True)
 class ReplayConfig:
     """``kinds``: the mixture replays are drawn from, uniformly (``stop`` is left out by
-    default: on Lift it changed accuracy by 0.006, on Can it cost 0.1, README). Distances
-    in metres."""
+    default: on Lift it changed accuracy by 0.006, on Can it cost 0.1;
+    docs/manipulation-measurements.md). Distances in metres."""
 
     kinds: tuple[str, ...] = ("detour", "impulse", "gripper", "detour+gripper")
     detour_range: float = 0.2       # Z uniform in a box of this half-width around X (z above the table)
