@@ -1,7 +1,9 @@
-"""The clustering baseline (paper Fig. 4e): k-means++ on demonstration states.
+"""The clustering baseline (paper Fig. 4e): k-means++ on the states of successful
+trajectories (``fit_grounding`` gives it those of the training set).
 
-Clusters carry no mode identity, so they are numbered by when the demonstrations first
-visit them on average: the earliest becomes mode 0, the latest mode K-1.
+Clusters carry no mode identity, so they are numbered by when the trajectories visit
+them on average, as a fraction of each one's length: the earliest becomes mode 0, the
+latest mode K-1.
 """
 
 from __future__ import annotations
@@ -22,17 +24,17 @@ class KMeansSegmenter:
         self.seed = seed
         self.centres: np.ndarray | None = None  # (K, D), row k = mode k
 
-    def fit(self, demos: np.ndarray, lengths: np.ndarray | None = None) -> KMeansSegmenter:
-        """``demos: (M, T, D)`` successful trajectories, ``lengths: (M,)`` their valid steps
+    def fit(self, states: np.ndarray, lengths: np.ndarray | None = None) -> KMeansSegmenter:
+        """``states: (M, T, D)`` successful trajectories, ``lengths: (M,)`` their valid steps
         (all T by default). Padding is left out of the clusters and of the time order:
-        padded rows repeat a trajectory's last state, which would weigh the short
-        trajectories' ends as often as they are short."""
-        m, t, d = demos.shape
+        padded rows repeat a trajectory's last state, so a short trajectory's end would
+        count once per padded step."""
+        m, t, _ = states.shape
         lengths = np.full(m, t) if lengths is None else np.asarray(lengths)
         valid = np.arange(t)[None] < lengths[:, None]
         progress = (np.arange(t)[None] / np.maximum(lengths[:, None] - 1, 1))[valid]
         kmeans = KMeans(self.num_modes, init="k-means++", n_init=10, random_state=self.seed)
-        labels = kmeans.fit_predict(demos[valid])
+        labels = kmeans.fit_predict(states[valid])
         mean_time = np.array([progress[labels == k].mean() for k in range(self.num_modes)])
         self.centres = kmeans.cluster_centers_[np.argsort(mean_time)]
         return self
