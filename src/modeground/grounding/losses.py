@@ -82,7 +82,7 @@ def init_final_loss(log_beliefs: torch.Tensor, lengths: torch.Tensor, final: tor
     ``final: (N,) bool`` limits L_final to those trajectories (default: all)."""
     n = log_beliefs.shape[1]
     first = log_beliefs[:, :, 0, 0]
-    last = log_beliefs[:, torch.arange(n), lengths - 1, -1]
+    last = log_beliefs[:, torch.arange(n, device=lengths.device), lengths - 1, -1]
     if final is None:
         return -(first.mean(-1) + last.mean(-1))
     weight = final.to(last.dtype)
@@ -165,7 +165,7 @@ def total_loss(log_beliefs: torch.Tensor, feasibility: torch.Tensor, mask: torch
     scores = transition_scores(log_beliefs.exp(), feasibility, mask)
     end_miss = None
     if not failures_keep_final:
-        end_miss = 1.0 - log_beliefs[:, torch.arange(len(lengths)), lengths - 1, -1].exp()
+        end_miss = 1.0 - log_beliefs[:, torch.arange(len(lengths), device=lengths.device), lengths - 1, -1].exp()
     terms = {
         "succ": success_loss(scores, mask, success),
         "fail": (log_failure_loss if log_failures else failure_loss)(scores, success, end_miss),

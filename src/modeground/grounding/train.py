@@ -332,8 +332,9 @@ class Trainer:
                     pick = torch.randint(len(self.valid_states), (self.config.prior_points,), generator=self.generator)
                     points = self.valid_states[pick.to(self.device)]
                 else:
-                    points = self.low + (self.high - self.low) * torch.rand(
-                        self.config.prior_points, len(self.low), generator=self.generator).to(self.device)
+                    # drawn on the CPU, where the generator and the box are, then moved
+                    points = (self.low + (self.high - self.low) * torch.rand(
+                        self.config.prior_points, len(self.low), generator=self.generator)).to(self.device)
                 loss = loss + weights.initial_mode_prior * initial_mode_prior(self.model(points)).sum()
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
