@@ -66,4 +66,6 @@ def fine_tune(model: ModeClassifier, data: TrajectorySet, feasibility: np.ndarra
     trainer = Trainer(data, feasibility, tuned, workdir)
     trainer.model.load_state_dict(model.state_dict())
     tuned_model = trainer.run(resume=resume, progress=progress)
-    return tuned_model.cpu(), {k: float(v[0]) for k, v in trainer.full_losses().items()}
+    # the losses before .cpu(), which moves the trainer's own model off its data's device
+    losses = {k: float(v[0]) for k, v in trainer.full_losses().items()}
+    return tuned_model.cpu(), losses
