@@ -4,6 +4,8 @@
     python benchmarks/manipulation.py throughput --task lift --replays 40
     python benchmarks/manipulation.py show --out bench/robosuite.json   # the README's Table 2
     python benchmarks/manipulation.py step --run bench/robosuite_square_0
+    python benchmarks/manipulation.py retrain --run bench/robosuite_square_0 --out bench/retrain/square_0_d5 \
+        --set weights.dynamics=5.0 [--extra more_replays.hdf5] [--seed S]
 
 ``table`` runs ``modeground run robosuite`` per task (defaults: 10 demos, 200 replays,
 2 workers) into bench/robosuite_<task>/ and records its results and wall time; rows
@@ -11,16 +13,22 @@ already in --out are skipped. ``throughput`` compares, in one process, the step 
 one simulator with that of the worker pool. ``step`` times, in one process, the forward
 and backward pass of one race batch's losses (all hypotheses; the outcome loss, the prior
 and the optimizer step left out) on a run directory's demos and replays, with and without
-the dynamics loss: psi's share of training.
+the dynamics loss: psi's share of training. ``retrain`` trains GLiDE alone on a run
+directory's demos and replays (plus ``--extra`` files in the same layout) with
+``--set`` changes to the manipulation training settings, and appends its accuracy and
+per-sample confusion to ``--log``: how the levers of docs/manipulation-measurements.md
+were measured.
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
 import json
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from modeground.grounding.ablations import MANIPULATION_ABLATIONS
@@ -132,6 +140,58 @@ def step(args) -> None:
           f"{1000 * with_psi:.0f} ms with it ({with_psi / without:.2f}x)")
 
 
+def retrain(args) -> None:
+    import numpy as np
+
+    from modeground.envs.manipulation.dataset import load_episodes, to_trajectory_set
+    from modeground.envs.manipulation.sim import ManipulationSim
+    from modeground.envs.manipulation.tasks import get_task
+    from modeground.evaluate import mode_accuracy
+    from modeground.pipeline import fit_grounding
+    from modeground.pipeline_manipulation import manipulation_train_config
+    from modeground.spec import TaskSpec
+
+    run_config = json.loads((args.run / "config.json").read_text())
+    task = get_task(run_config["task"])
+    sim = ManipulationSim(task)
+    spec = TaskSpec.load(args.run / "spec.json")
+    demos = load_episodes(task, args.run / "demos.hdf5")
+    replays = load_episodes(task, args.run / "replays.hdf5") + [e for f in args.extra for e in load_episodes(task, f)]
+    seed = run_config["seed"] if args.seed is None else args.seed
+    config = _with_settings(replace(manipulation_train_config(), seed=seed), args.set)
+    started = time.perf_counter()
+    model, summary = fit_grounding(spec, to_trajectory_set(task, demos + replays), config, args.out, resume=True)
+    demo_set = to_trajectory_set(task, demos).select_features(spec.features)
+    predicted = model.predict(demo_set.states)
+    truth = np.full(predicted.shape, -1)
+    confusion = np.zeros((task.num_modes, task.num_modes), dtype=int)  # rows: the appendix's modes
+    for i, demo in enumerate(demos):
+        truth[i, :len(demo)] = demo.true_modes(task, sim.scene)
+        np.add.at(confusion, (truth[i, :len(demo)], predicted[i, :len(demo)]), 1)
+    row = {"run": str(args.run), "out": str(args.out), "seed": seed, "set": args.set,
+           "extra": [str(f) for f in args.extra], "replays": len(replays),
+           "mode_accuracy": round(mode_accuracy(predicted, truth, demo_set.lengths), 4),
+           "confusion": confusion.tolist(), "final_loss": summary["final_losses"]["total"],
+           "restarts": summary.get("restarts"), "kept_restart": summary.get("kept_restart"),
+           "seconds": round(time.perf_counter() - started, 1)}
+    print(json.dumps(row))
+    rows = json.loads(args.log.read_text()) if args.log.is_file() else []
+    write_json_atomic(args.log, [*rows, row])
+
+
+def _with_settings(config, settings: list[str]):
+    """``config`` with each ``field=value`` (``weights.field=value`` for a loss weight)
+    set; values are Python literals."""
+    for setting in settings:
+        name, _, text = setting.partition("=")
+        value = ast.literal_eval(text)
+        if name.startswith("weights."):
+            config = replace(config, weights=replace(config.weights, **{name[len("weights."):]: value}))
+        else:
+            config = replace(config, **{name: value})
+    return config
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     sub = parser.add_subparsers(dest="command", required=True)
@@ -150,8 +210,15 @@ def main() -> None:
     r = sub.add_parser("step")
     r.add_argument("--run", type=Path, required=True)
     r.add_argument("--repeats", type=int, default=5)
+    g = sub.add_parser("retrain")
+    g.add_argument("--run", type=Path, required=True)
+    g.add_argument("--out", type=Path, required=True, help="the model's folder (resumable)")
+    g.add_argument("--seed", type=int, default=None, help="training seed (default: the run's)")
+    g.add_argument("--set", nargs="*", default=[], help="field=value or weights.field=value")
+    g.add_argument("--extra", nargs="*", type=Path, default=[], help="more replay files, same layout")
+    g.add_argument("--log", type=Path, default=Path("bench/retrain.json"))
     args = parser.parse_args()
-    {"table": table, "show": show, "throughput": throughput, "step": step}[args.command](args)
+    {"table": table, "show": show, "throughput": throughput, "step": step, "retrain": retrain}[args.command](args)
 
 
 if __name__ == "__main__":
