@@ -245,7 +245,7 @@ def test_kmeans_baseline_orders_clusters_by_time(small_problem):
     from modeground.baselines.kmeans import KMeansSegmenter
 
     _, demos, _ = small_problem
-    segmenter = KMeansSegmenter(3, seed=0).fit(demos.states)
+    segmenter = KMeansSegmenter(3, seed=0).fit(demos)
     modes = segmenter.predict(demos.states)
     time = np.broadcast_to(np.arange(modes.shape[1]), modes.shape)
     mean_time = [time[modes == k].mean() for k in range(3)]
@@ -255,6 +255,7 @@ def test_kmeans_baseline_orders_clusters_by_time(small_problem):
 
 def test_kmeans_baseline_leaves_padding_out(small_problem):
     from modeground.baselines.kmeans import KMeansSegmenter
+    from modeground.data import TrajectorySet
 
     _, demos, _ = small_problem
     states = demos.states.copy()
@@ -263,8 +264,9 @@ def test_kmeans_baseline_leaves_padding_out(small_problem):
     for i, n in enumerate(lengths):
         states[i, n:] = states[i, n - 1]  # padding as TrajectorySet pads: the last row repeated
         garbage[i, n:] = 1e3
-    padded = KMeansSegmenter(3, seed=0).fit(states, lengths).centres
-    np.testing.assert_array_equal(KMeansSegmenter(3, seed=0).fit(garbage, lengths).centres, padded)
+    fit = lambda rows: KMeansSegmenter(3, seed=0).fit(TrajectorySet(rows, demos.success, lengths)).centres
+    padded = fit(states)
+    np.testing.assert_array_equal(fit(garbage), padded)
     assert np.abs(padded).max() < 1e2
 
 

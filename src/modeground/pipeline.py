@@ -49,8 +49,7 @@ def fit_grounding(spec: TaskSpec, data: TrajectorySet, config: TrainConfig, out:
     data = data.select_features(spec.features)
     if ablation == "kmeans":
         started = time.perf_counter()
-        successes = data.subset(data.success)
-        model = KMeansSegmenter(spec.num_modes, config.seed).fit(successes.states, successes.lengths)
+        model = KMeansSegmenter(spec.num_modes, config.seed).fit(data.subset(data.success))
         out.mkdir(parents=True, exist_ok=True)
         model.save(out)
         return model, {"train_seconds": time.perf_counter() - started, "num_modes": spec.num_modes}

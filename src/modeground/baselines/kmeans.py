@@ -15,6 +15,7 @@ import torch
 from safetensors.torch import load_file, save_file
 from sklearn.cluster import KMeans
 
+from modeground.data import TrajectorySet
 from modeground.io import atomic_path, write_json_atomic
 
 
@@ -24,17 +25,15 @@ class KMeansSegmenter:
         self.seed = seed
         self.centres: np.ndarray | None = None  # (K, D), row k = mode k
 
-    def fit(self, states: np.ndarray, lengths: np.ndarray | None = None) -> KMeansSegmenter:
-        """``states: (M, T, D)`` successful trajectories, ``lengths: (M,)`` their valid steps
-        (all T by default). Padding is left out of the clusters and of the time order:
-        padded rows repeat a trajectory's last state, so a short trajectory's end would
-        count once per padded step."""
-        m, t, _ = states.shape
-        lengths = np.full(m, t) if lengths is None else np.asarray(lengths)
-        valid = np.arange(t)[None] < lengths[:, None]
-        progress = (np.arange(t)[None] / np.maximum(lengths[:, None] - 1, 1))[valid]
+    def fit(self, trajectories: TrajectorySet) -> KMeansSegmenter:
+        """Clusters the valid steps of ``trajectories`` (successful ones). Padding is left
+        out of the clusters and of the time order: padded rows repeat a trajectory's last
+        state, so a short trajectory's end would count once per padded step."""
+        valid, lengths = trajectories.mask, trajectories.lengths
+        steps = np.arange(trajectories.states.shape[1])[None]
+        progress = (steps / np.maximum(lengths[:, None] - 1, 1))[valid]
         kmeans = KMeans(self.num_modes, init="k-means++", n_init=10, random_state=self.seed)
-        labels = kmeans.fit_predict(states[valid])
+        labels = kmeans.fit_predict(trajectories.states[valid])
         mean_time = np.array([progress[labels == k].mean() for k in range(self.num_modes)])
         self.centres = kmeans.cluster_centers_[np.argsort(mean_time)]
         return self
