@@ -143,7 +143,7 @@ def step(args) -> None:
 def retrain(args) -> None:
     import numpy as np
 
-    from modeground.envs.manipulation.dataset import load_episodes, to_trajectory_set
+    from modeground.envs.manipulation.dataset import load_episodes, to_trajectory_set, true_modes
     from modeground.envs.manipulation.sim import ManipulationSim
     from modeground.envs.manipulation.tasks import get_task
     from modeground.evaluate import mode_accuracy
@@ -162,12 +162,9 @@ def retrain(args) -> None:
     started = time.perf_counter()
     model, summary = fit_grounding(spec, to_trajectory_set(task, demos + replays), config, args.out, resume=True)
     demo_set = to_trajectory_set(task, demos).select_features(spec.features)
-    predicted = model.predict(demo_set.states)
-    truth = np.full(predicted.shape, -1)
+    predicted, truth = model.predict(demo_set.states), true_modes(task, sim.scene, demos)
     confusion = np.zeros((task.num_modes, task.num_modes), dtype=int)  # rows: the appendix's modes
-    for i, demo in enumerate(demos):
-        truth[i, :len(demo)] = demo.true_modes(task, sim.scene)
-        np.add.at(confusion, (truth[i, :len(demo)], predicted[i, :len(demo)]), 1)
+    np.add.at(confusion, (truth[demo_set.mask], predicted[demo_set.mask]), 1)
     row = {"run": str(args.run), "out": str(args.out), "seed": seed, "set": args.set,
            "extra": [str(f) for f in args.extra], "replays": len(replays),
            "mode_accuracy": round(mode_accuracy(predicted, truth, demo_set.lengths), 4),

@@ -16,7 +16,7 @@ from typing import Callable
 import numpy as np
 
 from modeground import __version__
-from modeground.envs.manipulation.dataset import episode_to_trajectory, load_episodes, to_trajectory_set
+from modeground.envs.manipulation.dataset import episode_to_trajectory, load_episodes, to_trajectory_set, true_modes
 from modeground.envs.manipulation.episode import Episode
 from modeground.envs.manipulation.generate import PART_SIZE, generate_replays
 from modeground.envs.manipulation.replay import ReplayConfig
@@ -172,10 +172,7 @@ def run_manipulation(config: ManipulationRunConfig, out: str | Path,
                "replay_success_fraction": float(np.mean([r.success for r in replays])),
                "replay_seconds": log.get("replays"), "demo_seconds": log.get("demos"),
                "replay_steps": int(sum(len(r) for r in replays))}
-    demo_set = to_trajectory_set(task, demos)
-    truth = np.full(demo_set.states.shape[:2], -1)
-    for i, demo in enumerate(demos):
-        truth[i, :len(demo)] = demo.true_modes(task, sim.scene)
+    demo_set, truth = to_trajectory_set(task, demos), true_modes(task, sim.scene, demos)
     predictions = _grounding_table(spec, to_trajectory_set(task, demos + replays), demo_set, truth, config, out,
                                    results, progress)
     results["peak_memory_mb"] = _peak_memory_mb()

@@ -65,6 +65,15 @@ def load_episodes(task: ManipulationTask, path: str | Path, sim=None) -> list[Ep
     return [trajectory_to_episode(task, t, sim, f"{path}: data/demo_{i}") for i, t in enumerate(trajectories)]
 
 
+def true_modes(task: ManipulationTask, scene, episodes: list[Episode]) -> np.ndarray:
+    """The appendix's modes of each episode, ``(N, T) int64``, laid out as
+    :func:`to_trajectory_set` lays out the episodes: -1 past each one's end."""
+    modes = np.full((len(episodes), max(len(e) for e in episodes)), -1, dtype=np.int64)
+    for i, episode in enumerate(episodes):
+        modes[i, :len(episode)] = episode.true_modes(task, scene)
+    return modes
+
+
 def to_trajectory_set(task: ManipulationTask, episodes: list[Episode]) -> TrajectorySet:
     """Pads to the longest episode by repeating each last row; ``lengths`` marks the real
     steps; a gripper release's onset is recorded (:func:`replay.release_onset`)."""
