@@ -305,6 +305,27 @@ def test_resume_with_other_settings_is_refused(small_problem, tmp_path):
                 workdir=tmp_path).run(resume=True)
 
 
+def test_resume_on_other_trajectories_is_refused(small_problem, tmp_path):
+    from modeground.errors import InputError
+
+    task, _, data = small_problem
+    config = TrainConfig(hypotheses=1, race_epochs=1, epochs=2, checkpoint_every=1)
+    Trainer(data, task.spec().feasibility_matrix(), config, workdir=tmp_path).run()
+    fewer = data.subset(np.arange(len(data) - 1))
+    with pytest.raises(InputError, match="trained on other trajectories"):
+        Trainer(fewer, task.spec().feasibility_matrix(), config, workdir=tmp_path).run(resume=True)
+    relabelled = data.subset(np.arange(len(data)))
+    relabelled.success[0] = not relabelled.success[0]
+    with pytest.raises(InputError, match="trained on other trajectories"):
+        Trainer(relabelled, task.spec().feasibility_matrix(), config, workdir=tmp_path).run(resume=True)
+    assert Trainer(data, task.spec().feasibility_matrix(), config, workdir=tmp_path).run(resume=True) is not None
+    # a state saved before the digest was recorded resumes unchecked
+    state = json.loads((tmp_path / "train_state.json").read_text())
+    del state["data_sha256"]
+    (tmp_path / "train_state.json").write_text(json.dumps(state))
+    assert Trainer(fewer, task.spec().feasibility_matrix(), config, workdir=tmp_path).run(resume=True) is not None
+
+
 @pytest.mark.parametrize("race_by, kept", [("labels", 1), ("loss", 2)])
 def test_race_keeps_the_hypothesis_its_rule_names(small_problem, race_by, kept):
     """Head 1 predicts the most labels right; head 2 has the lowest total loss."""

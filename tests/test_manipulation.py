@@ -11,6 +11,7 @@ import pytest
 from modeground.envs.manipulation.episode import Episode
 from modeground.envs.manipulation.features import feature_matrix, pose_features, quat_multiply, yaw_quat
 from modeground.envs.manipulation.modes import ground_truth_modes
+from modeground.envs.manipulation.probes import ProbeConfig, plan_release_probes
 from modeground.envs.manipulation.replay import release_onset
 from modeground.envs.manipulation.sim import Scene
 from modeground.envs.manipulation.tasks import TASKS
@@ -100,6 +101,36 @@ def test_release_onset_is_a_toggle_that_lets_go_of_a_gripped_object():
     assert release_onset(_toggled([closed] * 12)) == ("", 0, 0)  # a demonstration
 
 
+def test_release_probes_sit_around_the_mode_changes_made_while_holding():
+    from modeground.envs.manipulation.replay import Path
+
+    opened, closed = -1.0, 1.0
+    gripper = [opened] * 20 + [closed] * 61 + [opened] * 19  # closed at steps 20..80: held from 30
+    path = Path(np.zeros((100, 3)), np.tile(np.eye(3), (100, 1, 1)), np.array(gripper), np.zeros(4))
+    never = Path(np.zeros((60, 3)), np.tile(np.eye(3), (60, 1, 1)), np.full(60, opened), np.zeros(4))
+    modes = np.full((2, 100), 3)  # the second path's steps past its 60 are padding
+    modes[0, :10], modes[0, 10:50], modes[0, 50:85] = 0, 1, 2  # the changes at 10 and 85 fall outside the hold
+    modes[1, :30], modes[1, 30:60] = 0, 1
+    config = ProbeConfig(rounds=1, per_boundary=40, half_width=15)
+    plan = plan_release_probes([path, never], modes, config, (5, 30), seed=0)
+    assert len(plan) == 40 and {demo for demo, _ in plan} == {0}
+    starts = np.array([probe.toggle_start for _, probe in plan])
+    assert starts.min() >= 35 and starts.max() <= 65 and len(set(starts)) > 10
+    assert all(probe.kind == "gripper" and 5 <= probe.toggle_steps < 30 for _, probe in plan)
+    assert plan == plan_release_probes([path, never], modes, config, (5, 30), seed=0)
+    assert plan != plan_release_probes([path, never], modes, config, (5, 30), seed=1)
+    # a change two steps into the hold: the probes before it are clipped to the hold, and
+    # every probe is a release as the outcome loss reads it
+    modes[0, :32], modes[0, 32:] = 1, 2
+    near_start = plan_release_probes([path], modes[:1], config, (5, 30), seed=2)
+    assert min(probe.toggle_start for _, probe in near_start) == 30
+    for _, probe in near_start:
+        commands = list(gripper)
+        commands[probe.toggle_start:probe.toggle_start + probe.toggle_steps] = [opened] * probe.toggle_steps
+        replayed = _toggled(commands, kind="gripper", toggle_start=probe.toggle_start, toggle_steps=probe.toggle_steps)
+        assert release_onset(replayed)[:2] == ("gripper release", probe.toggle_start)
+
+
 @pytest.fixture(scope="module")
 def lift():
     sim = ManipulationSim(TASKS["lift"])
@@ -170,6 +201,41 @@ def test_replays_are_reproducible_whatever_ran_before(lift):
     scripted_demo(sim, 7)
     again = replay(sim, path, detour, ReplayConfig())
     np.testing.assert_array_equal(first.states, again.states)
+
+
+def test_a_probe_round_replays_releases_at_the_classifier_boundaries(lift, tmp_path, monkeypatch):
+    from modeground import pipeline_manipulation as pipeline
+    from modeground.envs.manipulation.dataset import true_modes
+    from modeground.llm.planner import LLMConfig
+
+    sim, demos = lift
+    truth = true_modes(sim.task, sim.scene, demos)
+    trained_on = []
+
+    class AppendixModes:  # a classifier that has learnt the appendix's modes
+        def predict(self, states):
+            assert states.shape[:2] == truth.shape
+            return truth
+
+    def fit(spec, data, config, out, **_):
+        trained_on.append(len(data))
+        return AppendixModes(), {}
+
+    monkeypatch.setattr(pipeline, "fit_grounding", fit)
+    config = pipeline.ManipulationRunConfig(task="lift", demos=2, replays=0, workers=1,
+                                            probes=ProbeConfig(rounds=1, per_boundary=2))
+    spec = pipeline.plan_manipulation(sim.task, LLMConfig()).spec
+    log = pipeline.StageLog(tmp_path / "stages.json")
+    probes = pipeline._probes(sim, spec, demos, [], config, tmp_path, log, None)
+    plan = plan_release_probes([Path.of(sim.task, d) for d in demos], truth, config.probes,
+                               config.replay.gripper_steps, seed=(0, 1))
+    assert trained_on == [2] and len(probes) == len(plan) >= 4  # the lift, at least, begins while held
+    for (demo, probe), episode in zip(plan, probes):
+        assert release_onset(episode)[:2] == ("gripper release", probe.toggle_start)
+        assert len(episode) >= len(demos[demo])
+    assert log.get("probes 1") > 0 and (tmp_path / "probes" / "round_1.hdf5").is_file()
+    again = pipeline._probes(sim, spec, demos, [], config, tmp_path, log, None)  # read back, not retrained
+    assert trained_on == [2] and [e.success for e in again] == [e.success for e in probes]
 
 
 def test_hdf5_round_trip_reads_like_robomimic(lift, tmp_path):
@@ -264,6 +330,9 @@ def test_run_robosuite_end_to_end_and_rerun(tmp_path):
     assert rerun["train_seconds"] == pytest.approx(results["train_seconds"], abs=0.05)
     other = runner.invoke(app, [*args[:7], "5", *args[8:]])
     assert other.exit_code == 2 and "holds 4 replays" in other.output
+    probed = runner.invoke(app, [*args, "--probe-rounds", "1"])  # the models here saw no probes
+    assert probed.exit_code == 2 and "other probe settings" in probed.output
+    assert training_states() == states
 
 
 def test_gymnasium_env_passes_the_checker_and_replays_a_demo(lift):

@@ -280,6 +280,8 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
                   demos: int = typer.Option(10, min=1, help="scripted demonstrations"),
                   replays: int = typer.Option(200, min=1, help="perturbed replays, labelled by the simulator"),
                   workers: int = typer.Option(2, min=1, help="simulator processes for the replays"),
+                  probe_rounds: int = typer.Option(0, min=0, help="rounds of release probes at a trained "
+                                                   "classifier's mode boundaries before the final training"),
                   epochs: Optional[int] = typer.Option(None, min=1), hypotheses: Optional[int] = typer.Option(None, min=1),
                   restarts: Optional[int] = typer.Option(None, min=1, help=_RESTARTS_HELP),
                   backend: str = typer.Option("recorded", help="who writes the plan: " + _BACKEND_HELP),
@@ -288,13 +290,14 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
                   out: Path = typer.Option(..., help="run directory (a rerun continues what is there)")) -> None:
     """Manipulation grounding (Table 2): demos, replays in MuJoCo, training with the dynamics loss,
     ablations, mode accuracy against the appendix rules, plots. Needs the [robosuite] extra."""
+    from modeground.envs.manipulation.probes import ProbeConfig
     from modeground.llm.planner import LLMConfig
     from modeground.pipeline_manipulation import ManipulationRunConfig, manipulation_train_config, run_manipulation
 
     with _user_errors():
         train = _train_config(seed, epochs, hypotheses, manipulation_train_config(), restarts=restarts)
         config = ManipulationRunConfig(task=task, seed=seed, demos=demos, replays=replays, workers=workers,
-                                       train=train, llm=LLMConfig(backend=backend, model=model, base_url=base_url))
+                                       probes=ProbeConfig(rounds=probe_rounds), train=train, llm=LLMConfig(backend=backend, model=model, base_url=base_url))
         with _progress("", train.total_epochs) as update:
             results = run_manipulation(config, out, progress=update)
     summary = {"mode_accuracy": results["mode_accuracy"],

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -61,6 +62,14 @@ class TrajectorySet:
     def subset(self, index) -> TrajectorySet:
         return TrajectorySet(self.states[index], self.success[index], self.lengths[index], self.feature_names,
                              tuple(np.array(self.perturbations, dtype=object)[index]), self.perturbed_steps[index])
+
+    def digest(self) -> str:
+        """SHA-256 of the labelled trajectories (valid steps only, features and perturbations
+        included): what a saved training state is checked against before it is resumed."""
+        digest = hashlib.sha256(repr((self.feature_names, self.perturbations)).encode())
+        for array in (self.states[self.mask], self.success, self.lengths, self.perturbed_steps):
+            digest.update(np.ascontiguousarray(array).tobytes())
+        return digest.hexdigest()
 
     @property
     def perturbed(self) -> np.ndarray:

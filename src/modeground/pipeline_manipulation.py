@@ -1,8 +1,9 @@
 """``modeground run robosuite``: the grounding loop on Lift, Can or Square end to end.
 
 Scripted demonstrations -> the LLM's spec (recorded replies by default) -> perturbed
-replays in a pool of simulators -> the classifier with the dynamics loss and the
-Table 2 ablations -> per-sample mode accuracy against the appendix's rules. Every stage
+replays in a pool of simulators -> (optionally) rounds of release probes at a trained
+classifier's boundaries -> the classifier with the dynamics loss and the Table 2
+ablations -> per-sample mode accuracy against the appendix's rules. Every stage
 writes its result into the run directory and a rerun picks up what is there.
 """
 
@@ -18,8 +19,10 @@ import numpy as np
 from modeground import __version__
 from modeground.envs.manipulation.dataset import episode_to_trajectory, load_episodes, to_trajectory_set, true_modes
 from modeground.envs.manipulation.episode import Episode
-from modeground.envs.manipulation.generate import PART_SIZE, generate_replays
-from modeground.envs.manipulation.replay import ReplayConfig
+from modeground.envs.manipulation.generate import PART_SIZE, replay_plan
+from modeground.envs.manipulation.probes import ProbeConfig, plan_release_probes
+from modeground.envs.manipulation.replay import Path as ReplayPath
+from modeground.envs.manipulation.replay import ReplayConfig, plan_replays
 from modeground.envs.manipulation.scripted import scripted_demo
 from modeground.envs.manipulation.sim import ManipulationSim
 from modeground.envs.manipulation.tasks import ManipulationTask, get_task
@@ -58,6 +61,7 @@ class ManipulationRunConfig:
     replays: int = 200
     workers: int = 2
     replay: ReplayConfig = field(default_factory=ReplayConfig)
+    probes: ProbeConfig = field(default_factory=ProbeConfig)
     train: TrainConfig = field(default_factory=manipulation_train_config)
     llm: LLMConfig = field(default_factory=LLMConfig)
 
@@ -126,6 +130,14 @@ def _replays(sim: ManipulationSim, demos: list[Episode], config: ManipulationRun
     path = out / "replays.hdf5"
     if path.is_file():
         return load_episodes(sim.task, path)
+    paths = [ReplayPath.of(sim.task, d) for d in demos]
+    plan = plan_replays(paths, config.replays, sim.scene.table_z, replace(config.replay, seed=config.seed))
+    return _replay_stage(sim, paths, plan, path, config, log, "replays", progress)
+
+
+def _replay_stage(sim: ManipulationSim, paths: list[ReplayPath], plan: list, path: Path,
+                  config: ManipulationRunConfig, log: StageLog, stage: str, progress) -> list[Episode]:
+    """``plan`` replayed into ``path`` (resuming any parts), its seconds logged as ``stage``."""
     started = logged = time.perf_counter()
     finished: list[bool] = []
 
@@ -133,16 +145,51 @@ def _replays(sim: ManipulationSim, demos: list[Episode], config: ManipulationRun
         nonlocal logged
         finished.append(episode.success)
         if len(finished) % PART_SIZE == 0:
-            log.add("replays", time.perf_counter() - logged)
+            log.add(stage, time.perf_counter() - logged)
             logged = time.perf_counter()
         if progress:
             rate = len(finished) / max(time.perf_counter() - started, 1e-9)
-            progress("replays", len(finished), config.replays, f"{rate:.2f} replays/s, {np.mean(finished):.0%} succeeded")
+            progress(stage, len(finished), len(plan), f"{rate:.2f} replays/s, {np.mean(finished):.0%} succeeded")
 
-    replays = generate_replays(sim, demos, path, config.replays, replace(config.replay, seed=config.seed),
-                               config.workers, progress=count)
-    log.add("replays", time.perf_counter() - logged)
+    replays = replay_plan(sim, paths, plan, path, replace(config.replay, seed=config.seed), config.workers,
+                          progress=count)
+    log.add(stage, time.perf_counter() - logged)
     return replays
+
+
+def _probes(sim: ManipulationSim, spec, demos: list[Episode], replays: list[Episode],
+            config: ManipulationRunConfig, out: Path, log: StageLog, progress) -> list[Episode]:
+    """``config.probes.rounds`` rounds, each: GLiDE trained on the demonstrations, replays
+    and earlier rounds' probes (``out/probes/model_R``), then release probes at its mode
+    changes in each demonstration (:func:`probes.plan_release_probes`) replayed into
+    ``out/probes/round_R.hdf5``; every finished round is read back. Returns all probes."""
+    task, probes = sim.task, []
+    demo_states = to_trajectory_set(task, demos).select_features(spec.features).states
+    paths = [ReplayPath.of(task, d) for d in demos]
+    for round_ in range(1, config.probes.rounds + 1):
+        path = out / "probes" / f"round_{round_}.hdf5"
+        if not path.is_file():
+            tick = (lambda e, s, r=round_: progress(f"probes {r}: GLiDE", e, config.train.total_epochs)) if progress else None
+            model, _ = fit_grounding(spec, to_trajectory_set(task, demos + replays + probes), config.train,
+                                     out / "probes" / f"model_{round_}", resume=True, progress=tick)
+            plan = plan_release_probes(paths, model.predict(demo_states), config.probes,
+                                       config.replay.gripper_steps, seed=(config.seed, round_))
+            if plan:  # none where no mode changes while an object is held; the round is redone, cheaply
+                _replay_stage(sim, paths, plan, path, config, log, f"probes {round_}", progress)
+        if path.is_file():
+            probes += load_episodes(task, path)
+    return probes
+
+
+def _check_probe_settings(out: Path, config: ManipulationRunConfig) -> None:
+    """Refuses a folder whose models were trained with other probe settings: they saw other
+    trajectories, and states saved before training states recorded theirs would resume."""
+    previous = out / "config.json"
+    if previous.is_file() and (out / "model").exists():
+        saved = read_json(previous).get("probes", asdict(ProbeConfig()))  # written before probes: none
+        if saved != asdict(config.probes):
+            raise InputError(f"the models here were trained with other probe settings ({saved}); "
+                             "use another '--out' or the same settings", str(out))
 
 
 def run_manipulation(config: ManipulationRunConfig, out: str | Path,
@@ -156,6 +203,7 @@ def run_manipulation(config: ManipulationRunConfig, out: str | Path,
     plan = plan_manipulation(task, config.llm)
     spec = plan.spec
     out.mkdir(parents=True, exist_ok=True)
+    _check_probe_settings(out, config)
     write_json_atomic(out / "config.json", asdict(config))
     spec.save(out / "spec.json")
     (out / "plan_reply.txt").write_text(plan.replies[-1])
@@ -172,9 +220,14 @@ def run_manipulation(config: ManipulationRunConfig, out: str | Path,
                "replay_success_fraction": float(np.mean([r.success for r in replays])),
                "replay_seconds": log.get("replays"), "demo_seconds": log.get("demos"),
                "replay_steps": int(sum(len(r) for r in replays))}
+    probes = _probes(sim, spec, demos, replays, config, out, log, progress)
+    if config.probes.rounds:
+        results.update(probes=len(probes),
+                       probe_success_fraction=float(np.mean([p.success for p in probes])) if probes else None,
+                       probe_seconds=sum(log.get(f"probes {r}") or 0.0 for r in range(1, config.probes.rounds + 1)))
     demo_set, truth = to_trajectory_set(task, demos), true_modes(task, sim.scene, demos)
-    predictions = _grounding_table(spec, to_trajectory_set(task, demos + replays), demo_set, truth, config, out,
-                                   results, progress)
+    predictions = _grounding_table(spec, to_trajectory_set(task, demos + replays + probes), demo_set, truth, config,
+                                   out, results, progress)
     results["peak_memory_mb"] = _peak_memory_mb()
     plots.plot_method_segmentations(truth, predictions, demo_set.lengths, task.num_modes,
                                     out / "segmentation.png", [m.name for m in spec.modes])

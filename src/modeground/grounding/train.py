@@ -253,6 +253,7 @@ class Trainer:
         self.config = config
         self.device = device or pick_device()
         self.data = _Batchable.of(data, self.device, with_deltas=config.weights.dynamics > 0)
+        self.data_sha256 = data.digest()
         self.feasibility = torch.as_tensor(feasibility, dtype=torch.float32, device=self.device)
         self.workdir = Path(workdir) if workdir else None
         model_config = ClassifierConfig(input_dim=data.states.shape[2], num_modes=feasibility.shape[0],
@@ -422,7 +423,8 @@ class Trainer:
             save_file(tensors, str(tmp))
         write_json_atomic(self.workdir / "train_state.json", {
             "epoch": self.epoch, "kept_head": self.kept_head, "history": self.history,
-            "config": asdict(self.config), "heads": self.model.config.heads, "seconds": self.seconds})
+            "config": asdict(self.config), "heads": self.model.config.heads, "seconds": self.seconds,
+            "data_sha256": self.data_sha256})
 
     def _load_state(self) -> None:
         meta = json.loads((self.workdir / "train_state.json").read_text())
@@ -432,6 +434,9 @@ class Trainer:
             differ = sorted(k for k in saved.keys() | config.keys() if saved.get(k) != config.get(k))
             raise InputError(f"the saved training state was made with other settings (differing: {', '.join(differ)}); "
                              "remove this folder to train afresh, or rerun with the same settings", str(self.workdir))
+        if meta.get("data_sha256", self.data_sha256) != self.data_sha256:  # states saved before it was recorded: unchecked
+            raise InputError("the saved training state was trained on other trajectories; remove this folder to "
+                             "train afresh on these, or rerun with the same data", str(self.workdir))
         tensors = load_file(str(self.workdir / "train_state.safetensors"))
         if meta["kept_head"] is not None:
             self._narrow_to(0)  # the saved weights are the kept head's alone

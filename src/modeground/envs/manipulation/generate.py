@@ -10,6 +10,7 @@ generation with the same seed give the same file.
 from __future__ import annotations
 
 import hashlib
+import json
 import multiprocessing
 import shutil
 from concurrent.futures import ProcessPoolExecutor
@@ -52,13 +53,15 @@ def _results(sim: ManipulationSim, jobs: list, workers: int) -> Iterator[Episode
         yield from pool.map(_run_one, jobs)
 
 
-def _fingerprint(task: ManipulationTask, paths: list[ReplayPath], count: int, config: ReplayConfig, chunk: int) -> dict:
-    digest = hashlib.sha256()
+def _fingerprint(task: ManipulationTask, paths: list[ReplayPath], plan: list[tuple[int, Perturbation]],
+                 config: ReplayConfig, chunk: int) -> dict:
+    digest, planned = hashlib.sha256(), hashlib.sha256()
     for path in paths:
         digest.update(np.ascontiguousarray(path.pos).tobytes())
         digest.update(np.ascontiguousarray(path.start_state).tobytes())
-    return {"task": task.name, "count": count, "chunk": chunk, "config": json_form(config),
-            "demos_sha256": digest.hexdigest()}
+    planned.update(json.dumps([[d, p.to_dict()] for d, p in plan]).encode())
+    return {"task": task.name, "count": len(plan), "chunk": chunk, "config": json_form(config),
+            "demos_sha256": digest.hexdigest(), "plan_sha256": planned.hexdigest()}
 
 
 def generate_replays(sim: ManipulationSim, demos: list[Episode], out: str | Path, count: int,
@@ -67,12 +70,19 @@ def generate_replays(sim: ManipulationSim, demos: list[Episode], out: str | Path
     """Writes ``count`` labelled replays of ``demos`` to ``out`` (robomimic layout) and
     returns them. ``sim`` (this process's simulator of the task) gives the scene and the
     model file; ``progress`` is called once per finished replay, resumed ones included."""
-    task, out = sim.task, Path(out)
-    paths = [ReplayPath.of(task, d) for d in demos]
+    paths = [ReplayPath.of(sim.task, d) for d in demos]
     plan = plan_replays(paths, count, sim.scene.table_z, config)
+    return replay_plan(sim, paths, plan, out, config, workers, chunk, progress)
+
+
+def replay_plan(sim: ManipulationSim, paths: list[ReplayPath], plan: list[tuple[int, Perturbation]],
+                out: str | Path, config: ReplayConfig, workers: int = 2, chunk: int = PART_SIZE,
+                progress: Callable[[Episode], None] | None = None) -> list[Episode]:
+    """Replays each ``(path index, perturbation)`` of ``plan`` as :func:`generate_replays` does."""
+    task, out, count = sim.task, Path(out), len(plan)
     parts = out.with_name(out.name + ".parts")
     parts.mkdir(parents=True, exist_ok=True)
-    fingerprint = _fingerprint(task, paths, count, config, chunk)
+    fingerprint = _fingerprint(task, paths, plan, config, chunk)
     manifest = parts / "manifest.json"
     if manifest.is_file() and read_json(manifest) != fingerprint:
         raise InputError("unfinished replays made with other settings are here; remove the folder or rerun "

@@ -1,0 +1,67 @@
+"""Release probes at the grounding's own boundaries (beyond the paper).
+
+Uniform gripper toggles seldom let go of the object near the step where a mode such as
+"aligned over the peg" begins, so the outcome loss places that boundary from a handful
+of releases far from it. A probe round takes the trained classifier's modes of each
+demonstration and, around every mode change that falls where the demonstration holds
+the object, replays releases (``gripper`` toggles) begun a few steps either side; their
+outcomes then tell the next training where letting go starts to succeed
+(docs/manipulation-measurements.md, "Release probes").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from modeground.envs.manipulation.replay import GRIPPER_TRAVEL_STEPS, Path, Perturbation
+
+
+@dataclass(frozen=True)
+class ProbeConfig:
+    """``rounds`` of probes before the final training (0: none); in each, ``per_boundary``
+    releases per mode change of each demonstration, begun uniformly within
+    ``half_width`` control steps of it."""
+
+    rounds: int = 0
+    per_boundary: int = 3
+    half_width: int = 15
+
+
+def held_span(path: Path) -> tuple[int, int]:
+    """The first and last control step at which a toggle lets go of the gripped object as
+    :func:`replay.release_onset` reads it: from ``GRIPPER_TRAVEL_STEPS`` after the
+    demonstration's close command to its last closed step; ``(0, -1)`` if it never closes."""
+    closed = np.flatnonzero(path.gripper > 0)
+    if not len(closed):
+        return 0, -1
+    return int(closed[0]) + GRIPPER_TRAVEL_STEPS, int(closed[-1])
+
+
+def mode_changes(modes: np.ndarray) -> np.ndarray:
+    """``modes: (T,) int`` -> the steps ``t`` whose mode differs from step ``t - 1``'s."""
+    return np.flatnonzero(modes[1:] != modes[:-1]) + 1
+
+
+def plan_release_probes(paths: list[Path], modes: np.ndarray, config: ProbeConfig,
+                        toggle_steps: tuple[int, int], seed) -> list[tuple[int, Perturbation]]:
+    """(demo index, perturbation) pairs: ``config.per_boundary`` releases around each mode
+    change inside the demonstration's :func:`held_span`, their starts clipped to it.
+
+    ``modes: (N, T) int`` the classifier's modes of the demonstrations (padding past each
+    path's length is ignored); ``toggle_steps``: the range of a toggle's length, as in
+    ``ReplayConfig.gripper_steps``; ``seed``: anything ``np.random.default_rng`` takes."""
+    rng = np.random.default_rng(seed)
+    plan = []
+    for demo, path in enumerate(paths):
+        first, last = held_span(path)
+        for change in mode_changes(np.asarray(modes[demo, :len(path)])):
+            if not first <= change <= last:
+                continue
+            for _ in range(config.per_boundary):
+                start = int(np.clip(rng.integers(change - config.half_width, change + config.half_width + 1),
+                                    first, last))
+                plan.append((demo, Perturbation(kind="gripper", toggle_start=start,
+                                                toggle_steps=int(rng.integers(*toggle_steps)))))
+    return plan
