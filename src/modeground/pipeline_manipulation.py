@@ -182,8 +182,9 @@ def _probes(sim: ManipulationSim, spec, demos: list[Episode], replays: list[Epis
 
 
 def _check_probe_settings(out: Path, config: ManipulationRunConfig) -> None:
-    """Refuses a folder whose models were trained with other probe settings: they saw other
-    trajectories, and states saved before training states recorded theirs would resume."""
+    """Refuses a folder whose models were trained with other probe settings. They saw other
+    trajectories, and a training state saved before states recorded their trajectories'
+    digest (``Trainer``) would resume on these unchecked."""
     previous = out / "config.json"
     if previous.is_file() and (out / "model").exists():
         saved = read_json(previous).get("probes", asdict(ProbeConfig()))  # written before probes: none
