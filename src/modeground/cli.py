@@ -297,7 +297,8 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
     with _user_errors():
         train = _train_config(seed, epochs, hypotheses, manipulation_train_config(), restarts=restarts)
         config = ManipulationRunConfig(task=task, seed=seed, demos=demos, replays=replays, workers=workers,
-                                       probes=ProbeConfig(rounds=probe_rounds), train=train, llm=LLMConfig(backend=backend, model=model, base_url=base_url))
+                                       probes=ProbeConfig(rounds=probe_rounds), train=train,
+                                       llm=LLMConfig(backend=backend, model=model, base_url=base_url))
         with _progress("", train.total_epochs) as update:
             results = run_manipulation(config, out, progress=update)
     summary = {"mode_accuracy": results["mode_accuracy"],
