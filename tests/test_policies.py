@@ -4,12 +4,14 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+import torch
 
 from modeground.envs.polygon import PolygonTask
 from modeground.envs.polygon_demos import scripted_demos
 from modeground.envs.polygon_env import PolygonNavEnv
 from modeground.envs.polygon_rollout import EpisodeDraws, NavBatch, PerturbationConfig, clip_actions
 from modeground.grounding.train import TrainConfig, train_classifier
+from modeground.policies import bc
 from modeground.policies.evaluate import METHODS, PolicyEvalConfig, make_policy, run_episodes
 from modeground.policies.mode_bc import pseudo_attractors
 from modeground.policies.monitor import track_modes
@@ -159,6 +161,22 @@ def test_pseudo_attractors_by_hand():
     modes = np.array([[0, 1, 1, 2], [0, 0, 1, 2]])
     attractors = pseudo_attractors(demos, modes, 3)
     np.testing.assert_allclose(attractors, [[2, 1], [3.5, 1], [3.5, 1]])  # entries into 1 and 2; final states
+
+
+def test_regressors_train_on_the_picked_device_and_fit_each_dataset(monkeypatch):
+    """Without a device, BC trains where ``pick_device`` says (CUDA when there is one), and
+    each member learns its own dataset; with one, it uses that."""
+    picked = []
+    monkeypatch.setattr(bc, "pick_device", lambda: picked.append(1) or torch.device("cpu"))
+    rng = np.random.default_rng(0)
+    x = [rng.uniform(-1, 1, (n, 2)).astype(np.float32) for n in (200, 120)]
+    y = [x[0] @ np.array([[1.0], [2.0]], np.float32), x[1] @ np.array([[-3.0], [0.5]], np.float32)]
+    model = bc.fit_regressors(x, y, bc.BCConfig(epochs=300))
+    assert picked and all(p.device.type == "cpu" for p in model.parameters())
+    probe = np.array([[0.5, -0.5], [0.2, 0.4]], np.float32)
+    np.testing.assert_allclose(model.predict(probe, np.array([0, 1])), [[-0.5], [-0.4]], atol=0.05)
+    bc.fit_regressors(x, y, bc.BCConfig(epochs=1), device="cpu")
+    assert len(picked) == 1
 
 
 def test_planner_leaves_a_forbidden_mode_the_shortest_way(square_task):

@@ -28,3 +28,8 @@ def batched_forward(x: torch.Tensor, weights: nn.ParameterList, biases: nn.Param
         if i < last:
             x = torch.relu_(x)  # in place: baddbmm's output is not needed for its backward
     return x
+
+
+def pick_device() -> torch.device:
+    """CUDA when there is one, else the CPU: where training runs unless told otherwise."""
+    return torch.device("cuda" if torch.cuda.is_available() else "cpu")

@@ -46,6 +46,7 @@ from modeground.grounding.losses import (LossWeights, dynamics_steps, initial_mo
                                          total_loss)
 from modeground.grounding.model import ClassifierConfig, DynamicsModel, ModeClassifier
 from modeground.io import atomic_path, json_form, with_defaults, write_json_atomic
+from modeground.nn import pick_device
 
 
 @dataclass(frozen=True)
@@ -93,10 +94,6 @@ def with_failure_loss(config: TrainConfig, form: str) -> TrainConfig:
     if form not in FAILURE_LOSSES:
         raise ValueError(f"unknown failure loss {form!r}; expected one of {', '.join(FAILURE_LOSSES)}")
     return replace(config, log_failures=form == "log", weights=replace(config.weights, failure=FAILURE_LOSSES[form]))
-
-
-def pick_device() -> torch.device:
-    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
 
 @dataclass

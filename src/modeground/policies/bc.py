@@ -2,7 +2,8 @@
 
 Many regressors (training seeds, or seeds x modes) train at once as one batched MLP,
 each on its own dataset: ``fit_regressors`` pads the datasets to one length and masks
-the padding out of the loss.
+the padding out of the loss. They train on CUDA when there is one and answer on the
+device they trained on.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from modeground.nn import batched_forward, batched_layers
+from modeground.nn import batched_forward, batched_layers, pick_device
 
 
 @dataclass(frozen=True)
@@ -41,11 +42,11 @@ class Regressors(nn.Module):
     @torch.no_grad()
     def predict(self, states: np.ndarray, members: np.ndarray) -> np.ndarray:
         """``states: (N, D)``, ``members: (N,)`` which regressor answers each -> ``(N, O)``."""
-        x = torch.as_tensor(states, dtype=torch.float32)
+        x = torch.as_tensor(states, dtype=torch.float32, device=self.x_mean.device)
         out = np.zeros((len(x), self.weights[-1].shape[-1]), dtype=np.float32)
         for member in np.unique(members):
             rows = np.flatnonzero(members == member)
-            out[rows] = self.forward_member(int(member), x[rows]).numpy()
+            out[rows] = self.forward_member(int(member), x[rows]).cpu().numpy()
         return out
 
     def forward_member(self, member: int, x: torch.Tensor) -> torch.Tensor:
@@ -56,9 +57,10 @@ class Regressors(nn.Module):
 
 
 def fit_regressors(inputs: list[np.ndarray], targets: list[np.ndarray], config: BCConfig = BCConfig(),
-                   seeds: list[int] | None = None) -> Regressors:
+                   seeds: list[int] | None = None, device: torch.device | str | None = None) -> Regressors:
     """One regressor per dataset ``inputs[h]: (N_h, D)`` -> ``targets[h]: (N_h, O)``, full
-    batch Adam; regressor h is initialised from ``seeds[h]`` (default h)."""
+    batch Adam on ``device`` (default :func:`~modeground.nn.pick_device`), where the
+    returned model stays; regressor h is initialised from ``seeds[h]`` (default h)."""
     members, dim, out_dim = len(inputs), inputs[0].shape[1], targets[0].shape[1]
     longest = max(1, max(len(x) for x in inputs))
     x = np.zeros((members, longest, dim), np.float32)
@@ -74,7 +76,9 @@ def fit_regressors(inputs: list[np.ndarray], targets: list[np.ndarray], config: 
             for dst, src in zip([*model.weights, *model.biases], [*single.weights, *single.biases]):
                 dst[h].copy_(src[0])
     _set_scales(model, x, y, mask)
-    x_t, y_t, m_t = map(torch.from_numpy, (x, y, mask))
+    device = torch.device(device) if device is not None else pick_device()
+    model.to(device)
+    x_t, y_t, m_t = (torch.from_numpy(a).to(device) for a in (x, y, mask))
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     counts = m_t.sum(1).clamp_min(1.0)
     for _ in range(config.epochs):
