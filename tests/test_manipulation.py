@@ -76,6 +76,18 @@ def test_ground_truth_rules_follow_events_in_order():
     assert modes.tolist() == [0, 0, 1, 1, 1, 2, 2]
 
 
+def test_square_lowered_begins_as_the_nut_passes_the_peg_top():
+    """Aligned within the success radius, then lowered once the nut's centre is below the
+    peg's top face (not below a height of its own over the table)."""
+    scene = Scene(table_z=0.82, target_pos=np.array([0.23, 0.1, 0.85]), target_top=0.95)
+    contact = np.array([0, 1, 1, 1, 1, 1, 1], bool)
+    xy = np.array([[0, 0], [0, 0], [0.15, 0.1], [0.22, 0.1], [0.23, 0.1], [0.23, 0.1], [0.23, 0.1]])
+    z = np.array([0.83, 0.83, 1.05, 0.97, 0.96, 0.94, 0.90])
+    modes = ground_truth_modes(TASKS["square"], scene, contact, np.c_[xy, z])
+    # within 3 cm from step 3; the centre below 0.95 from step 5, though 12 cm over the table there
+    assert modes.tolist() == [0, 1, 1, 2, 2, 3, 3]
+
+
 def _toggled(gripper: list[float], **perturbation) -> Episode:
     """An episode whose commands (the last action column) are ``gripper``, toggle included."""
     n = len(gripper)
@@ -136,6 +148,14 @@ def lift():
     sim = ManipulationSim(TASKS["lift"])
     demos = [scripted_demo(sim, seed) for seed in (0, 1)]
     return sim, demos
+
+
+def test_square_scene_reads_the_peg_top_from_the_model():
+    scene = ManipulationSim(TASKS["square"]).scene
+    # robosuite 1.5's pegs_arena.xml: the square peg's box is centred 3 cm over the table
+    # top (z 0.85 against 0.82) with a half-height of 10 cm
+    assert scene.target_top - scene.table_z == pytest.approx(0.13, abs=1e-6)
+    assert scene.target_top - scene.target_pos[2] == pytest.approx(0.10, abs=1e-6)
 
 
 def test_features_match_the_simulator(lift):

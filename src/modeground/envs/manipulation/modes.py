@@ -6,8 +6,9 @@ labels of a demonstration run 0, 1, ..., K-1 in order:
   ``LIFT_HEIGHT`` (the success height) over the table.
 - Can (3): reach until contact; carry to the bin; above the goal quadrant of bin 2.
 - Square (4): reach until contact; carry to the peg; aligned above the peg (xy within
-  ``ALIGN_RADIUS``, the success tolerance); lowered onto it (the nut below
-  ``PEG_TOP`` over the table while aligned).
+  ``ALIGN_RADIUS``, the success tolerance); lowered onto it (the nut's centre below the
+  peg's top face while aligned; the top is read from the MuJoCo model, 13 cm over the
+  table in robosuite 1.5: ``Scene.target_top``).
 """
 
 from __future__ import annotations
@@ -16,7 +17,6 @@ import numpy as np
 
 LIFT_HEIGHT = 0.04
 ALIGN_RADIUS = 0.03
-PEG_TOP = 0.10
 
 
 def _first(condition: np.ndarray, start: int) -> int:
@@ -34,7 +34,7 @@ def event_conditions(task, scene, contact: np.ndarray, object_pos: np.ndarray) -
         xy = object_pos[:, :2]
         return [contact, ((xy > scene.goal_low) & (xy < scene.goal_high)).all(1)]
     aligned = np.linalg.norm(object_pos[:, :2] - scene.target_pos[:2], axis=1) < ALIGN_RADIUS
-    return [contact, aligned, aligned & (height < PEG_TOP)]
+    return [contact, aligned, aligned & (object_pos[:, 2] < scene.target_top)]
 
 
 def ground_truth_modes(task, scene, contact: np.ndarray, object_pos: np.ndarray) -> np.ndarray:

@@ -50,12 +50,14 @@ def import_robosuite():
 class Scene:
     """Fixed geometry the ground-truth rules need: ``table_z``; Can's goal region
     ``goal_low``/``goal_high`` (xy of the bin-2 quadrant the success check accepts);
-    Square's ``target_pos`` (the peg)."""
+    Square's ``target_pos`` (the peg's centre) and ``target_top`` (the height of its top face,
+    world z)."""
 
     table_z: float
     goal_low: np.ndarray | None = None
     goal_high: np.ndarray | None = None
     target_pos: np.ndarray | None = None
+    target_top: float | None = None
 
 
 @dataclass
@@ -100,8 +102,10 @@ class ManipulationSim:
         else:
             self.object_model = env.nuts[env.nut_id]
             self.object_body = env.obj_body_id[self.object_model.name]
+            peg_geom = sim.model.body_geomadr[env.peg1_body_id]  # the square peg: one box
             self.scene = Scene(table_z=float(env.table_offset[2]),
-                               target_pos=np.array(sim.data.body_xpos[env.peg1_body_id]))
+                               target_pos=np.array(sim.data.body_xpos[env.peg1_body_id]),
+                               target_top=float(sim.data.geom_xpos[peg_geom][2] + sim.model.geom_size[peg_geom][2]))
 
     # --- reading the state ------------------------------------------------------------
 
