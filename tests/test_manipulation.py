@@ -111,6 +111,32 @@ def test_release_onset_is_a_toggle_that_lets_go_of_a_gripped_object():
                                   toggle_steps=3))[0] == ""
     assert release_onset(_toggled([closed] * 12, kind="gripper", toggle_start=12, toggle_steps=3))[0] == ""
     assert release_onset(_toggled([closed] * 12)) == ("", 0, 0)  # a demonstration
+    # a push+release begins where its push does, and must have held through the push
+    pushed = _toggled([opened] * 3 + [closed] * 16 + [opened] * 6, kind="push+release", push_began=14,
+                      toggle_start=19, toggle_steps=6)
+    assert release_onset(pushed) == ("push release", 14, 25)
+    assert release_onset(_toggled([opened] * 8 + [closed] * 11 + [opened] * 6, kind="push+release",
+                                  push_began=14, toggle_start=19, toggle_steps=6))[0] == ""
+    assert release_onset(_toggled([closed] * 12 + [opened] * 8, kind="push+release", push_began=12,
+                                  toggle_start=16, toggle_steps=4))[0] == ""  # the peak came after the demo let go
+
+
+def test_push_release_is_planned_beside_the_path_at_its_own_height():
+    from modeground.envs.manipulation.replay import Path as ReplayPath, plan_replays
+
+    steps = 60
+    path = ReplayPath(np.c_[np.linspace(0, 0.3, steps), np.zeros(steps), np.full(steps, 0.9)],
+                      np.repeat(np.eye(3)[None], steps, 0), np.ones(steps), np.zeros(4))
+    config = ReplayConfig(kinds=("push+release",))
+    plan = plan_replays([path], 50, table_z=0.8, config=config)
+    for _, p in plan:
+        offset = np.subtract(p.point, path.pos[p.start])
+        assert p.kind == "push+release" and 1 <= p.start < steps - 2 and p.toggle_start == -1
+        assert offset[2] == 0 and config.push_range[0] <= np.hypot(*offset[:2]) <= config.push_range[1]
+        assert config.impulse_steps[0] <= p.steps < config.impulse_steps[1]
+        assert config.gripper_steps[0] <= p.toggle_steps < config.gripper_steps[1]
+    angles = [np.arctan2(p.point[1], p.point[0] - path.pos[p.start, 0]) for _, p in plan]
+    assert np.ptp(angles) > np.pi  # every direction
 
 
 def test_release_probes_sit_around_the_mode_changes_made_while_holding():
@@ -211,6 +237,15 @@ def test_perturbations_change_the_outcome_as_expected(lift):
     assert recorded.perturbations == ("", "gripper release")
     assert recorded.perturbed_steps[1].tolist() == [holding, holding + 25]
     assert not replay(sim, path, Perturbation("stop", start=holding - 20), config).success
+    beside = tuple(path.pos[holding] + [0.04, 0.0, 0.0])
+    pushed = replay(sim, path, Perturbation("push+release", start=holding, point=beside, steps=20, toggle_steps=25),
+                    config)
+    assert not pushed.success  # let go of while pushed beside the path: the cube falls
+    record = pushed.attrs["perturbation"]
+    assert record["toggle_start"] - record["push_began"] == 10  # the toggle begins at the push's peak
+    eef = pushed.features[:, [TASKS["lift"].feature_names.index(f"robot0_eef_pos[{i}]") for i in range(3)]]
+    assert eef[record["toggle_start"], 0] - eef[record["push_began"], 0] > 0.015  # pushed toward +x
+    assert release_onset(pushed)[:2] == ("push release", record["push_began"])
 
 
 def test_replays_are_reproducible_whatever_ran_before(lift):

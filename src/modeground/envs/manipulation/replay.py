@@ -10,6 +10,11 @@ step (so pauses, like a closing gripper, keep their length), while one perturbat
   Gaussian profile in time, then the replay goes on from where it was;
 - ``gripper``: the gripper command is inverted (open <-> close) for some steps;
 - ``detour+gripper``: a detour and an independent gripper toggle;
+- ``push+release``: an impulse toward a point beside the path (horizontal, a few cm), the
+  gripper toggled at its peak: letting go while the hand is pushed off its path. Beyond
+  the paper: it fails wherever only the hand holds the object in place and succeeds where
+  something else does (a nut already around its peg), so its outcome changes where such
+  a mode begins, which a release on the path does not show (docs/manipulation-measurements.md);
 - ``stop``: the replay halts at a random path point and holds there (an execution cut
   short; whether the task is already done there says where the final mode begins);
 - ``none``: a plain replay.
@@ -28,7 +33,7 @@ from modeground.envs.manipulation.control import pose_action, quat_to_matrix
 from modeground.envs.manipulation.episode import Episode, EpisodeRecorder
 from modeground.envs.manipulation.sim import ManipulationSim
 
-KINDS = ("none", "detour", "impulse", "gripper", "detour+gripper", "stop")
+KINDS = ("none", "detour", "impulse", "gripper", "detour+gripper", "push+release", "stop")
 GRIPPER_TRAVEL_STEPS = 10  # the command moves the fingers 0.2 per step: fully open to closed
 
 
@@ -42,6 +47,7 @@ class ReplayConfig:
     detour_range: float = 0.2       # Z uniform in a box of this half-width around X (z above the table)
     detour_skip: tuple[int, int] = (5, 40)       # path steps from X to Y
     impulse_steps: tuple[int, int] = (10, 30)
+    push_range: tuple[float, float] = (0.03, 0.06)  # push+release: how far beside the path, horizontally
     gripper_steps: tuple[int, int] = (5, 30)
     tolerance: float = 0.015        # how close counts as "at" a path point
     lookahead: int = 3
@@ -52,8 +58,10 @@ class ReplayConfig:
 
 @dataclass(frozen=True)
 class Perturbation:
-    """``start``: path index X (detour, impulse) or control step (gripper toggle's
-    ``toggle_start``); ``end``: path index Y; ``point``: Z."""
+    """``start``: path index X (detour, impulse, push) or control step (gripper toggle's
+    ``toggle_start``); ``end``: path index Y; ``point``: Z. A ``push+release`` is planned
+    with ``toggle_start`` -1: its toggle begins at the impulse's peak, and the replay's
+    record (:func:`replay`) holds the control steps where the push and the toggle began."""
 
     kind: str = "none"
     start: int = 0
@@ -94,6 +102,13 @@ def draw_perturbation(kind: str, path: Path, table_z: float, config: ReplayConfi
     fields: dict = {"kind": kind}
     if kind == "stop":
         fields["start"] = int(rng.integers(1, n - 1))
+    if kind == "push+release":
+        start = int(rng.integers(1, n - 2))
+        angle, distance = rng.uniform(0, 2 * np.pi), rng.uniform(*config.push_range)
+        point = path.pos[start] + distance * np.array([np.cos(angle), np.sin(angle), 0.0])
+        return Perturbation(kind=kind, start=start, point=tuple(float(x) for x in point),
+                            steps=int(rng.integers(*config.impulse_steps)),
+                            toggle_steps=int(rng.integers(*config.gripper_steps)))
     if kind in ("detour", "impulse", "detour+gripper"):
         start = int(rng.integers(1, n - 2))
         point = path.pos[start] + rng.uniform(-config.detour_range, config.detour_range, 3)
@@ -127,8 +142,10 @@ class PathTracker:
         self.last = perturbation.start if perturbation.kind == "stop" else len(path) - 1
         self.index = 0        # progress along the path
         self.step_count = 0
-        self.leg = "path"     # detour legs: "to_z", "to_y"; impulse: "impulse"
+        self.leg = "path"     # detour legs: "to_z", "to_y"; impulse (push+release too): "impulse"
         self.leg_steps = 0
+        self.push_began = -1  # push+release: the control steps where the push and its toggle began
+        self.toggle_start = perturbation.toggle_start
 
     @property
     def done(self) -> bool:
@@ -136,9 +153,10 @@ class PathTracker:
 
     def command(self, eef_pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         path, p, cfg = self.path, self.p, self.config
-        if self.leg == "path" and self.index == p.start and p.kind in ("detour", "detour+gripper", "impulse") \
-                and self.leg_steps == 0:
-            self.leg = "impulse" if p.kind == "impulse" else "to_z"
+        if self.leg == "path" and self.index == p.start and p.kind in ("detour", "detour+gripper", "impulse",
+                                                                       "push+release") and self.leg_steps == 0:
+            self.leg = "impulse" if p.kind in ("impulse", "push+release") else "to_z"
+            self.push_began = self.step_count
         here = self.index  # never past the path's end: the tracker stops at self.last, a detour rejoins at p.end
         if self.leg == "to_z":
             target, rot = np.array(p.point), path.rot[here]
@@ -154,6 +172,8 @@ class PathTracker:
             t = self.leg_steps / max(1, p.steps)
             pull = np.exp(-0.5 * ((t - 0.5) / 0.2) ** 2)
             target, rot = path.pos[here] + pull * (np.array(p.point) - path.pos[here]), path.rot[here]
+            if p.kind == "push+release" and self.leg_steps == p.steps // 2:
+                self.toggle_start = self.step_count
             self.leg_steps += 1
             if self.leg_steps >= p.steps:
                 self.leg = "path"
@@ -164,7 +184,7 @@ class PathTracker:
                     np.linalg.norm(path.pos[self.index + 1] - path.pos[self.index]):
                 self.index += 1
         gripper = path.gripper[self.index]
-        if p.toggle_start <= self.step_count < p.toggle_start + p.toggle_steps:
+        if 0 <= self.toggle_start <= self.step_count < self.toggle_start + p.toggle_steps:
             gripper = -gripper
         self.step_count += 1
         return target, rot, float(gripper)
@@ -182,22 +202,32 @@ def replay(sim: ManipulationSim, path: Path, perturbation: Perturbation, config:
         target, rot, gripper = tracker.command(poses["eef_pos"])
         recorder.step(pose_action(poses["eef_pos"], quat_to_matrix(poses["eef_quat"]), target, rot, gripper))
         settle += tracker.done
-    return recorder.finish(perturbation=perturbation.to_dict())
+    record = perturbation.to_dict()
+    if perturbation.kind == "push+release":
+        record.update(push_began=tracker.push_began, toggle_start=tracker.toggle_start)
+    return recorder.finish(perturbation=record)
 
 
 def release_onset(episode: Episode) -> tuple[str, int, int]:
-    """A replay's gripper toggle as the outcome loss reads it: ``("gripper release", start,
-    stop)`` when it opened a gripper that the demonstration had held closed for at least
-    ``GRIPPER_TRAVEL_STEPS`` (so the object was gripped, and the toggle let go of it);
-    ``("", 0, 0)`` for any other replay.
+    """A replay's letting go of a gripped object as the outcome loss reads it, with the
+    control steps ``[start, stop)`` it spans; ``("", 0, 0)`` for any other replay.
+
+    - ``("gripper release", toggle start, toggle end)``: a ``gripper`` toggle that opened a
+      gripper the demonstration had held closed for at least ``GRIPPER_TRAVEL_STEPS``
+      (so the object was gripped, and the toggle let go of it);
+    - ``("push release", push start, toggle end)``: a ``push+release`` whose push began
+      with the gripper held closed that long, and whose toggle at the push's peak opened
+      it. It begins where the push does: the path point it was made at.
 
     Left out: toggles that begin by closing an open gripper, or open one still closing:
     what decides them is where their span ends (a grasp delayed past the moment the
     demonstration lifts), not where they begin; and detours mixed with a toggle."""
     p = episode.attrs.get("perturbation") or {}
-    start = p.get("toggle_start", -1)
-    if p.get("kind") != "gripper" or not 0 <= start < len(episode) or episode.actions[start, -1] >= 0:
+    kind, toggle = p.get("kind"), p.get("toggle_start", -1)
+    start = {"gripper": toggle, "push+release": p.get("push_began", -1)}.get(kind, -1)
+    if not 0 <= start <= toggle < len(episode) or episode.actions[toggle, -1] >= 0:
         return "", 0, 0
-    if start < GRIPPER_TRAVEL_STEPS or not (episode.actions[start - GRIPPER_TRAVEL_STEPS:start, -1] > 0).all():
-        return "", 0, 0  # the commands before the toggle are the demonstration's own
-    return "gripper release", start, min(start + p["toggle_steps"], len(episode))
+    if start < GRIPPER_TRAVEL_STEPS or not (episode.actions[start - GRIPPER_TRAVEL_STEPS:toggle, -1] > 0).all():
+        return "", 0, 0  # held closed by the demonstration's own commands up to the toggle
+    name = "gripper release" if kind == "gripper" else "push release"
+    return name, start, min(toggle + p["toggle_steps"], len(episode))
