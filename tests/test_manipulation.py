@@ -169,6 +169,27 @@ def test_release_probes_sit_around_the_mode_changes_made_while_holding():
         assert release_onset(replayed)[:2] == ("gripper release", probe.toggle_start)
 
 
+def test_push_releases_sit_at_the_end_of_each_hold():
+    from modeground.envs.manipulation.probes import plan_push_releases
+    from modeground.envs.manipulation.replay import Path
+
+    opened, closed = -1.0, 1.0
+    gripper = [opened] * 20 + [closed] * 61 + [opened] * 19  # closed at steps 20..80: held from 30
+    path = Path(np.zeros((100, 3)), np.tile(np.eye(3), (100, 1, 1)), np.array(gripper), np.zeros(4))
+    never = Path(np.zeros((60, 3)), np.tile(np.eye(3), (60, 1, 1)), np.full(60, opened), np.zeros(4))
+    short = Path(np.zeros((50, 3)), np.tile(np.eye(3), (50, 1, 1)), np.array([opened] * 5 + [closed] * 20 + [opened] * 25),
+                 np.zeros(4))  # held from 15 to 24: a window longer than the hold is clipped to it
+    config, replay_config = ProbeConfig(push_releases=30, push_window=20), ReplayConfig()
+    plan = plan_push_releases([path, never, short], config, replay_config, seed=0)
+    assert [demo for demo, _ in plan] == [0] * 30 + [2] * 30
+    starts = {demo: np.array([p.start for d, p in plan if d == demo]) for demo in (0, 2)}
+    assert starts[0].min() >= 60 and starts[0].max() <= 80 and len(set(starts[0])) > 10
+    assert starts[2].min() >= 15 and starts[2].max() <= 24
+    assert all(p.kind == "push+release" and p.toggle_start == -1 for _, p in plan)
+    assert plan == plan_push_releases([path, never, short], config, replay_config, seed=0)
+    assert plan != plan_push_releases([path, never, short], config, replay_config, seed=1)
+
+
 @pytest.fixture(scope="module")
 def lift():
     sim = ManipulationSim(TASKS["lift"])
@@ -293,6 +314,26 @@ def test_a_probe_round_replays_releases_at_the_classifier_boundaries(lift, tmp_p
     assert trained_on == [2] and [e.success for e in again] == [e.success for e in probes]
 
 
+def test_push_release_stage_replays_releases_at_the_end_of_the_hold(lift, tmp_path, monkeypatch):
+    from modeground import pipeline_manipulation as pipeline
+
+    sim, demos = lift
+    config = pipeline.ManipulationRunConfig(task="lift", demos=2, replays=0, workers=1,
+                                            probes=ProbeConfig(push_releases=2))
+    log = pipeline.StageLog(tmp_path / "stages.json")
+    pushes = pipeline._push_releases(sim, demos, config, tmp_path, log, None)
+    assert len(pushes) == 4 and log.get("push releases") > 0 and (tmp_path / "probes" / "push.hdf5").is_file()
+    for episode in pushes:
+        kind, start, _ = release_onset(episode)
+        assert kind == "push release"
+        assert start >= len(demos[0]) // 2  # the end of the hold, not its start
+    monkeypatch.setattr(pipeline, "_replay_stage", None)  # read back, not replayed
+    again = pipeline._push_releases(sim, demos, config, tmp_path, log, None)
+    assert [len(e) for e in again] == [len(e) for e in pushes]
+    none = pipeline.ManipulationRunConfig(task="lift", demos=2, replays=0, workers=1)
+    assert pipeline._push_releases(sim, demos, none, tmp_path / "other", log, None) == []
+
+
 def test_hdf5_round_trip_reads_like_robomimic(lift, tmp_path):
     sim, demos = lift
     task = TASKS["lift"]
@@ -387,6 +428,8 @@ def test_run_robosuite_end_to_end_and_rerun(tmp_path):
     assert other.exit_code == 2 and "holds 4 replays" in other.output
     probed = runner.invoke(app, [*args, "--probe-rounds", "1"])  # the models here saw no probes
     assert probed.exit_code == 2 and "other probe settings" in probed.output
+    pushed = runner.invoke(app, [*args, "--push-releases", "1"])  # nor push releases
+    assert pushed.exit_code == 2 and "other probe settings" in pushed.output
     assert training_states() == states
 
 

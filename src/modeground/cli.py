@@ -280,6 +280,8 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
                   demos: int = typer.Option(10, min=1, help="scripted demonstrations"),
                   replays: int = typer.Option(200, min=1, help="perturbed replays, labelled by the simulator"),
                   workers: int = typer.Option(2, min=1, help="simulator processes for the replays"),
+                  push_releases: int = typer.Option(0, min=0, help="push+release replays per demonstration, "
+                                                    "begun in the last 30 steps of its hold"),
                   probe_rounds: int = typer.Option(0, min=0, help="rounds of release probes at a trained "
                                                    "classifier's mode boundaries before the final training"),
                   epochs: Optional[int] = typer.Option(None, min=1), hypotheses: Optional[int] = typer.Option(None, min=1),
@@ -297,7 +299,7 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
     with _user_errors():
         train = _train_config(seed, epochs, hypotheses, manipulation_train_config(), restarts=restarts)
         config = ManipulationRunConfig(task=task, seed=seed, demos=demos, replays=replays, workers=workers,
-                                       probes=ProbeConfig(rounds=probe_rounds), train=train,
+                                       probes=ProbeConfig(rounds=probe_rounds, push_releases=push_releases), train=train,
                                        llm=LLMConfig(backend=backend, model=model, base_url=base_url))
         with _progress("", train.total_epochs) as update:
             results = run_manipulation(config, out, progress=update)

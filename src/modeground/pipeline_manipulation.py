@@ -20,7 +20,7 @@ from modeground import __version__
 from modeground.envs.manipulation.dataset import episode_to_trajectory, load_episodes, to_trajectory_set, true_modes
 from modeground.envs.manipulation.episode import Episode
 from modeground.envs.manipulation.generate import PART_SIZE, replay_plan
-from modeground.envs.manipulation.probes import ProbeConfig, plan_release_probes
+from modeground.envs.manipulation.probes import ProbeConfig, plan_push_releases, plan_release_probes
 from modeground.envs.manipulation.replay import Path as ReplayPath
 from modeground.envs.manipulation.replay import ReplayConfig, plan_replays
 from modeground.envs.manipulation.scripted import scripted_demo
@@ -157,6 +157,20 @@ def _replay_stage(sim: ManipulationSim, paths: list[ReplayPath], plan: list, pat
     return replays
 
 
+def _push_releases(sim: ManipulationSim, demos: list[Episode], config: ManipulationRunConfig, out: Path,
+                   log: StageLog, progress) -> list[Episode]:
+    """``config.probes.push_releases`` push releases per demonstration at the end of its
+    hold (:func:`probes.plan_push_releases`), in ``out/probes/push.hdf5``; read back when complete."""
+    if not config.probes.push_releases:
+        return []
+    path = out / "probes" / "push.hdf5"
+    if path.is_file():
+        return load_episodes(sim.task, path)
+    paths = [ReplayPath.of(sim.task, d) for d in demos]
+    plan = plan_push_releases(paths, config.probes, config.replay, seed=(config.seed, 0))
+    return _replay_stage(sim, paths, plan, path, config, log, "push releases", progress)
+
+
 def _probes(sim: ManipulationSim, spec, demos: list[Episode], replays: list[Episode],
             config: ManipulationRunConfig, out: Path, log: StageLog, progress) -> list[Episode]:
     """``config.probes.rounds`` rounds, each: GLiDE trained on the demonstrations, replays
@@ -187,7 +201,8 @@ def _check_probe_settings(out: Path, config: ManipulationRunConfig) -> None:
     digest (``Trainer``) would resume on these unchecked."""
     previous = out / "config.json"
     if previous.is_file() and (out / "model").exists():
-        saved = read_json(previous).get("probes", asdict(ProbeConfig()))  # written before probes: none
+        # a folder written before probes, or before one of their settings, had none of them
+        saved = {**asdict(ProbeConfig()), **read_json(previous).get("probes", {})}
         if saved != asdict(config.probes):
             raise InputError(f"the models here were trained with other probe settings ({saved}); "
                              "use another '--out' or the same settings", str(out))
@@ -221,6 +236,11 @@ def run_manipulation(config: ManipulationRunConfig, out: str | Path,
                "replay_success_fraction": float(np.mean([r.success for r in replays])),
                "replay_seconds": log.get("replays"), "demo_seconds": log.get("demos"),
                "replay_steps": int(sum(len(r) for r in replays))}
+    pushes = _push_releases(sim, demos, config, out, log, progress)
+    if config.probes.push_releases:
+        results.update(push_releases=len(pushes), push_release_success_fraction=float(np.mean([p.success for p in pushes])),
+                       push_release_seconds=log.get("push releases"))
+    replays = replays + pushes  # from here on, the push releases are trained on as replays are
     probes = _probes(sim, spec, demos, replays, config, out, log, progress)
     if config.probes.rounds:
         results.update(probes=len(probes),

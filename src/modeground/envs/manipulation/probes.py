@@ -1,12 +1,19 @@
-"""Release probes at the grounding's own boundaries (beyond the paper).
+"""Targeted releases (beyond the paper): where uniform perturbations seldom let go.
 
-Uniform gripper toggles seldom let go of the object near the step where a mode such as
-"aligned over the peg" begins, so the outcome loss places that boundary from a handful
-of releases far from it. A probe round takes the trained classifier's modes of each
-demonstration and, around every mode change that falls where the demonstration holds
-the object, replays releases (``gripper`` toggles) begun a few steps either side; their
-outcomes then tell the next training where letting go starts to succeed
-(docs/manipulation-measurements.md, "Release probes").
+- *Push releases at the end of the hold* (:func:`plan_push_releases`): ``push+release``
+  replays begun in the last steps before each demonstration lets go. Letting go there
+  on the path succeeds on both sides of a boundary such as "the nut is around the peg";
+  letting go while pushed aside succeeds only where something other than the hand holds
+  the object in place, so their outcomes tell the outcome loss where a placing mode
+  begins (docs/manipulation-measurements.md, "Push releases").
+- *Release probes at the grounding's own boundaries* (:func:`plan_release_probes`):
+  uniform gripper toggles seldom let go of the object near the step where a mode such as
+  "aligned over the peg" begins, so the outcome loss places that boundary from a handful
+  of releases far from it. A probe round takes the trained classifier's modes of each
+  demonstration and, around every mode change that falls where the demonstration holds
+  the object, replays releases (``gripper`` toggles) begun a few steps either side; their
+  outcomes then tell the next training where letting go starts to succeed
+  (docs/manipulation-measurements.md, "Release probes").
 """
 
 from __future__ import annotations
@@ -15,18 +22,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from modeground.envs.manipulation.replay import GRIPPER_TRAVEL_STEPS, Path, Perturbation
+from modeground.envs.manipulation.replay import GRIPPER_TRAVEL_STEPS, Path, Perturbation, ReplayConfig, draw_push_release
 
 
 @dataclass(frozen=True)
 class ProbeConfig:
-    """``rounds`` of probes before the final training (0: none); in each, ``per_boundary``
-    releases per mode change of each demonstration, begun uniformly within
-    ``half_width`` control steps of it."""
+    """``push_releases`` per demonstration, begun uniformly in the last ``push_window``
+    steps of its hold (0: none); ``rounds`` of release probes before the final training
+    (0: none), in each ``per_boundary`` releases per mode change of each demonstration,
+    begun uniformly within ``half_width`` control steps of it."""
 
     rounds: int = 0
     per_boundary: int = 3
     half_width: int = 15
+    push_releases: int = 0
+    push_window: int = 30
 
 
 def held_span(path: Path) -> tuple[int, int]:
@@ -64,4 +74,21 @@ def plan_release_probes(paths: list[Path], modes: np.ndarray, config: ProbeConfi
                                     first, last))
                 plan.append((demo, Perturbation(kind="gripper", toggle_start=start,
                                                 toggle_steps=int(rng.integers(*toggle_steps)))))
+    return plan
+
+
+def plan_push_releases(paths: list[Path], config: ProbeConfig, replay_config: ReplayConfig,
+                       seed) -> list[tuple[int, Perturbation]]:
+    """(demo index, perturbation) pairs: ``config.push_releases`` ``push+release`` per
+    demonstration that holds the object, begun uniformly in the last ``config.push_window``
+    steps of its :func:`held_span`; pushes and toggles drawn as ``replay_config`` says."""
+    rng = np.random.default_rng(seed)
+    plan = []
+    for demo, path in enumerate(paths):
+        first, last = held_span(path)
+        if last < first:
+            continue
+        for _ in range(config.push_releases):
+            start = int(rng.integers(max(first, last - config.push_window), last + 1))
+            plan.append((demo, draw_push_release(path, start, replay_config, rng)))
     return plan

@@ -103,12 +103,7 @@ def draw_perturbation(kind: str, path: Path, table_z: float, config: ReplayConfi
     if kind == "stop":
         fields["start"] = int(rng.integers(1, n - 1))
     if kind == "push+release":
-        start = int(rng.integers(1, n - 2))
-        angle, distance = rng.uniform(0, 2 * np.pi), rng.uniform(*config.push_range)
-        point = path.pos[start] + distance * np.array([np.cos(angle), np.sin(angle), 0.0])
-        return Perturbation(kind=kind, start=start, point=tuple(float(x) for x in point),
-                            steps=int(rng.integers(*config.impulse_steps)),
-                            toggle_steps=int(rng.integers(*config.gripper_steps)))
+        return draw_push_release(path, int(rng.integers(1, n - 2)), config, rng)
     if kind in ("detour", "impulse", "detour+gripper"):
         start = int(rng.integers(1, n - 2))
         point = path.pos[start] + rng.uniform(-config.detour_range, config.detour_range, 3)
@@ -121,6 +116,16 @@ def draw_perturbation(kind: str, path: Path, table_z: float, config: ReplayConfi
     if kind in ("gripper", "detour+gripper"):
         fields.update(toggle_start=int(rng.integers(0, n)), toggle_steps=int(rng.integers(*config.gripper_steps)))
     return Perturbation(**fields)
+
+
+def draw_push_release(path: Path, start: int, config: ReplayConfig, rng: np.random.Generator) -> Perturbation:
+    """A ``push+release`` at path index ``start``: toward a point ``config.push_range`` beside
+    the path in a uniform horizontal direction."""
+    angle, distance = rng.uniform(0, 2 * np.pi), rng.uniform(*config.push_range)
+    point = path.pos[start] + distance * np.array([np.cos(angle), np.sin(angle), 0.0])
+    return Perturbation(kind="push+release", start=start, point=tuple(float(x) for x in point),
+                        steps=int(rng.integers(*config.impulse_steps)),
+                        toggle_steps=int(rng.integers(*config.gripper_steps)))
 
 
 def plan_replays(paths: list[Path], count: int, table_z: float, config: ReplayConfig) -> list[tuple[int, Perturbation]]:
