@@ -334,6 +334,16 @@ def test_push_release_stage_replays_releases_at_the_end_of_the_hold(lift, tmp_pa
     assert pipeline._push_releases(sim, demos, none, tmp_path / "other", log, None) == []
 
 
+def test_folders_from_before_a_probe_setting_resume_as_without_it(tmp_path):
+    from modeground import pipeline_manipulation as pipeline
+
+    (tmp_path / "model").mkdir()  # trained when probes had only these settings
+    (tmp_path / "config.json").write_text(json.dumps({"probes": {"rounds": 0, "per_boundary": 3, "half_width": 15}}))
+    pipeline._check_probe_settings(tmp_path, pipeline.ManipulationRunConfig())
+    with pytest.raises(InputError, match="other probe settings"):
+        pipeline._check_probe_settings(tmp_path, pipeline.ManipulationRunConfig(probes=ProbeConfig(push_releases=1)))
+
+
 def test_hdf5_round_trip_reads_like_robomimic(lift, tmp_path):
     sim, demos = lift
     task = TASKS["lift"]

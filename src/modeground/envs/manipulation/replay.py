@@ -149,8 +149,8 @@ class PathTracker:
         self.step_count = 0
         self.leg = "path"     # detour legs: "to_z", "to_y"; impulse (push+release too): "impulse"
         self.leg_steps = 0
-        self.push_began = -1  # push+release: the control steps where the push and its toggle began
-        self.toggle_start = perturbation.toggle_start
+        self.push_began = -1  # the control step where the leg off the path began (recorded for push+release)
+        self.toggle_start = perturbation.toggle_start  # push+release: set at the impulse's peak
 
     @property
     def done(self) -> bool:
