@@ -111,10 +111,10 @@ def test_release_onset_is_a_toggle_that_lets_go_of_a_gripped_object():
                                   toggle_steps=3))[0] == ""
     assert release_onset(_toggled([closed] * 12, kind="gripper", toggle_start=12, toggle_steps=3))[0] == ""
     assert release_onset(_toggled([closed] * 12)) == ("", 0, 0)  # a demonstration
-    # a push+release begins where its push does, and must have held through the push
+    # a push+release lets go at its toggle, and must have held from before the push through it
     pushed = _toggled([opened] * 3 + [closed] * 16 + [opened] * 6, kind="push+release", push_began=14,
                       toggle_start=19, toggle_steps=6)
-    assert release_onset(pushed) == ("push release", 14, 25)
+    assert release_onset(pushed) == ("push release", 19, 25)
     assert release_onset(_toggled([opened] * 8 + [closed] * 11 + [opened] * 6, kind="push+release",
                                   push_began=14, toggle_start=19, toggle_steps=6))[0] == ""
     assert release_onset(_toggled([closed] * 12 + [opened] * 8, kind="push+release", push_began=12,
@@ -266,7 +266,7 @@ def test_perturbations_change_the_outcome_as_expected(lift):
     assert record["toggle_start"] - record["push_began"] == 10  # the toggle begins at the push's peak
     eef = pushed.features[:, [TASKS["lift"].feature_names.index(f"robot0_eef_pos[{i}]") for i in range(3)]]
     assert eef[record["toggle_start"], 0] - eef[record["push_began"], 0] > 0.015  # pushed toward +x
-    assert release_onset(pushed)[:2] == ("push release", record["push_began"])
+    assert release_onset(pushed)[:2] == ("push release", record["toggle_start"])
 
 
 def test_replays_are_reproducible_whatever_ran_before(lift):

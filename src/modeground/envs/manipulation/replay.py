@@ -220,19 +220,22 @@ def release_onset(episode: Episode) -> tuple[str, int, int]:
     - ``("gripper release", toggle start, toggle end)``: a ``gripper`` toggle that opened a
       gripper the demonstration had held closed for at least ``GRIPPER_TRAVEL_STEPS``
       (so the object was gripped, and the toggle let go of it);
-    - ``("push release", push start, toggle end)``: a ``push+release`` whose push began
+    - ``("push release", toggle start, toggle end)``: a ``push+release`` whose push began
       with the gripper held closed that long, and whose toggle at the push's peak opened
-      it. It begins where the push does: the path point it was made at.
+      it. Like any release it begins where the gripper opens, in the state the push led
+      to: read at the push's start instead, Can 0 became a shifted grounding
+      (docs/manipulation-measurements.md, "Push releases").
 
     Left out: toggles that begin by closing an open gripper, or open one still closing:
     what decides them is where their span ends (a grasp delayed past the moment the
     demonstration lifts), not where they begin; and detours mixed with a toggle."""
     p = episode.attrs.get("perturbation") or {}
     kind, toggle = p.get("kind"), p.get("toggle_start", -1)
-    start = {"gripper": toggle, "push+release": p.get("push_began", -1)}.get(kind, -1)
-    if not 0 <= start <= toggle < len(episode) or episode.actions[toggle, -1] >= 0:
+    held_from = {"gripper": toggle, "push+release": p.get("push_began", -1)}.get(kind, -1)
+    if not 0 <= held_from <= toggle < len(episode) or episode.actions[toggle, -1] >= 0:
         return "", 0, 0
-    if start < GRIPPER_TRAVEL_STEPS or not (episode.actions[start - GRIPPER_TRAVEL_STEPS:toggle, -1] > 0).all():
+    if held_from < GRIPPER_TRAVEL_STEPS or \
+            not (episode.actions[held_from - GRIPPER_TRAVEL_STEPS:toggle, -1] > 0).all():
         return "", 0, 0  # held closed by the demonstration's own commands up to the toggle
     name = "gripper release" if kind == "gripper" else "push release"
-    return name, start, min(toggle + p["toggle_steps"], len(episode))
+    return name, toggle, min(toggle + p["toggle_steps"], len(episode))
