@@ -11,7 +11,7 @@ import pytest
 from modeground.envs.manipulation.episode import Episode
 from modeground.envs.manipulation.features import feature_matrix, pose_features, quat_multiply, yaw_quat
 from modeground.envs.manipulation.modes import ground_truth_modes
-from modeground.envs.manipulation.probes import ProbeConfig, plan_release_probes
+from modeground.envs.manipulation.probes import ProbeConfig, plan_push_releases, plan_release_probes
 from modeground.envs.manipulation.replay import release_onset
 from modeground.envs.manipulation.sim import Scene
 from modeground.envs.manipulation.tasks import TASKS
@@ -21,7 +21,7 @@ robosuite = pytest.importorskip("robosuite", reason="the [robosuite] extra is no
 
 from modeground.envs.manipulation.dataset import episode_to_trajectory, load_episodes, to_trajectory_set  # noqa: E402
 from modeground.envs.manipulation.generate import generate_replays  # noqa: E402
-from modeground.envs.manipulation.replay import Path, Perturbation, ReplayConfig, replay  # noqa: E402
+from modeground.envs.manipulation.replay import Path, Perturbation, ReplayConfig, plan_replays, replay  # noqa: E402
 from modeground.envs.manipulation.scripted import SCRIPTS, run_script, scripted_demo  # noqa: E402
 from modeground.envs.manipulation.sim import ManipulationSim  # noqa: E402
 from modeground.robomimic import read_trajectories, write_trajectories  # noqa: E402
@@ -122,10 +122,8 @@ def test_release_onset_is_a_toggle_that_lets_go_of_a_gripped_object():
 
 
 def test_push_release_is_planned_beside_the_path_at_its_own_height():
-    from modeground.envs.manipulation.replay import Path as ReplayPath, plan_replays
-
     steps = 60
-    path = ReplayPath(np.c_[np.linspace(0, 0.3, steps), np.zeros(steps), np.full(steps, 0.9)],
+    path = Path(np.c_[np.linspace(0, 0.3, steps), np.zeros(steps), np.full(steps, 0.9)],
                       np.repeat(np.eye(3)[None], steps, 0), np.ones(steps), np.zeros(4))
     config = ReplayConfig(kinds=("push+release",))
     plan = plan_replays([path], 50, table_z=0.8, config=config)
@@ -170,9 +168,6 @@ def test_release_probes_sit_around_the_mode_changes_made_while_holding():
 
 
 def test_push_releases_sit_at_the_end_of_each_hold():
-    from modeground.envs.manipulation.probes import plan_push_releases
-    from modeground.envs.manipulation.replay import Path
-
     opened, closed = -1.0, 1.0
     gripper = [opened] * 20 + [closed] * 61 + [opened] * 19  # closed at steps 20..80: held from 30
     path = Path(np.zeros((100, 3)), np.tile(np.eye(3), (100, 1, 1)), np.array(gripper), np.zeros(4))

@@ -168,6 +168,8 @@ def _push_releases(sim: ManipulationSim, demos: list[Episode], config: Manipulat
         return load_episodes(sim.task, path)
     paths = [ReplayPath.of(sim.task, d) for d in demos]
     plan = plan_push_releases(paths, config.probes, config.replay, seed=(config.seed, 0))
+    if not plan:  # no demonstration holds the object; as in _probes, nothing to replay
+        return []
     return _replay_stage(sim, paths, plan, path, config, log, "push releases", progress)
 
 
@@ -238,7 +240,8 @@ def run_manipulation(config: ManipulationRunConfig, out: str | Path,
                "replay_steps": int(sum(len(r) for r in replays))}
     pushes = _push_releases(sim, demos, config, out, log, progress)
     if config.probes.push_releases:
-        results.update(push_releases=len(pushes), push_release_success_fraction=float(np.mean([p.success for p in pushes])),
+        results.update(push_releases=len(pushes),
+                       push_release_success_fraction=float(np.mean([p.success for p in pushes])) if pushes else None,
                        push_release_seconds=log.get("push releases"))
     replays = replays + pushes  # from here on, the push releases are trained on as replays are
     probes = _probes(sim, spec, demos, replays, config, out, log, progress)

@@ -27,9 +27,8 @@ def _first(condition: np.ndarray, start: int) -> int:
 
 def event_conditions(task, scene, contact: np.ndarray, object_pos: np.ndarray) -> list[np.ndarray]:
     """The K-1 events, each ``(T,) bool``, whose first occurrences start modes 1..K-1."""
-    height = object_pos[:, 2] - scene.table_z
     if task.name == "lift":
-        return [contact, height > LIFT_HEIGHT]
+        return [contact, object_pos[:, 2] - scene.table_z > LIFT_HEIGHT]
     if task.name == "can":
         xy = object_pos[:, :2]
         return [contact, ((xy > scene.goal_low) & (xy < scene.goal_high)).all(1)]

@@ -102,7 +102,7 @@ class ManipulationSim:
         else:
             self.object_model = env.nuts[env.nut_id]
             self.object_body = env.obj_body_id[self.object_model.name]
-            peg_geom = sim.model.body_geomadr[env.peg1_body_id]  # the square peg: one box
+            peg_geom = sim.model.body_geomadr[env.peg1_body_id]  # the square peg's collision box
             self.scene = Scene(table_z=float(env.table_offset[2]),
                                target_pos=np.array(sim.data.body_xpos[env.peg1_body_id]),
                                target_top=float(sim.data.geom_xpos[peg_geom][2] + sim.model.geom_size[peg_geom][2]))
