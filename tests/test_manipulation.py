@@ -325,7 +325,7 @@ def test_push_release_stage_replays_releases_at_the_end_of_the_hold(lift, tmp_pa
     monkeypatch.setattr(pipeline, "_replay_stage", None)  # read back, not replayed
     again = pipeline._push_releases(sim, demos, config, tmp_path, log, None)
     assert [len(e) for e in again] == [len(e) for e in pushes]
-    none = pipeline.ManipulationRunConfig(task="lift", demos=2, replays=0, workers=1)
+    none = pipeline.ManipulationRunConfig(task="lift", demos=2, replays=0, workers=1, probes=ProbeConfig(push_releases=0))
     assert pipeline._push_releases(sim, demos, none, tmp_path / "other", log, None) == []
 
 
@@ -334,9 +334,9 @@ def test_folders_from_before_a_probe_setting_resume_as_without_it(tmp_path):
 
     (tmp_path / "model").mkdir()  # trained when probes had only these settings
     (tmp_path / "config.json").write_text(json.dumps({"probes": {"rounds": 0, "per_boundary": 3, "half_width": 15}}))
-    pipeline._check_probe_settings(tmp_path, pipeline.ManipulationRunConfig())
-    with pytest.raises(InputError, match="other probe settings"):
-        pipeline._check_probe_settings(tmp_path, pipeline.ManipulationRunConfig(probes=ProbeConfig(push_releases=1)))
+    pipeline._check_probe_settings(tmp_path, pipeline.ManipulationRunConfig(probes=ProbeConfig(push_releases=0)))
+    with pytest.raises(InputError, match="other probe settings"):  # they saw no push releases, now on by default
+        pipeline._check_probe_settings(tmp_path, pipeline.ManipulationRunConfig())
 
 
 def test_hdf5_round_trip_reads_like_robomimic(lift, tmp_path):
@@ -407,19 +407,19 @@ def test_run_robosuite_end_to_end_and_rerun(tmp_path):
 
     runner = CliRunner()
     args = ["run", "robosuite", "--task", "lift", "--demos", "2", "--replays", "4", "--workers", "1",
-            "--epochs", "3", "--hypotheses", "2", "--out", str(tmp_path / "run")]
+            "--epochs", "3", "--hypotheses", "2", "--push-releases", "1", "--out", str(tmp_path / "run")]
     first = runner.invoke(app, args)
     assert first.exit_code == 0, first.output
     results = json.loads((tmp_path / "run" / "results.json").read_text())
     assert 0.0 <= results["mode_accuracy"] <= 1.0
     assert set(results["ablations"]) == {"no_outcome_loss", "no_dynamics", "no_dynamics_state", "no_prediction_losses",
                                          "no_feature_selection", "kmeans"}
-    assert results["replays"] == 4 and results["demos"] == 2
+    assert results["replays"] == 4 and results["demos"] == 2 and results["push_releases"] == 2
     for name in ("demos.hdf5", "replays.hdf5", "spec.json", "segmentation.png", "model/model.safetensors"):
         assert (tmp_path / "run" / name).is_file(), name
     training_states = lambda: {p: p.read_bytes() for p in (tmp_path / "run" / "model").rglob("train_state.json")}
     states = training_states()
-    assert len(states) == 2  # one per restart, the default for manipulation
+    assert len(states) == 3  # one per restart, the default for manipulation
     again = runner.invoke(app, args)  # picks up demos, replays and models
     assert again.exit_code == 0, again.output
     rerun = json.loads((tmp_path / "run" / "results.json").read_text())
@@ -433,7 +433,7 @@ def test_run_robosuite_end_to_end_and_rerun(tmp_path):
     assert other.exit_code == 2 and "holds 4 replays" in other.output
     probed = runner.invoke(app, [*args, "--probe-rounds", "1"])  # the models here saw no probes
     assert probed.exit_code == 2 and "other probe settings" in probed.output
-    pushed = runner.invoke(app, [*args, "--push-releases", "1"])  # nor push releases
+    pushed = runner.invoke(app, [*args, "--push-releases", "0"])  # they saw push releases
     assert pushed.exit_code == 2 and "other probe settings" in pushed.output
     assert training_states() == states
 

@@ -280,7 +280,7 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
                   demos: int = typer.Option(10, min=1, help="scripted demonstrations"),
                   replays: int = typer.Option(200, min=1, help="perturbed replays, labelled by the simulator"),
                   workers: int = typer.Option(2, min=1, help="simulator processes for the replays"),
-                  push_releases: int = typer.Option(0, min=0, help="push+release replays per demonstration, "
+                  push_releases: int = typer.Option(8, min=0, help="push+release replays per demonstration, "
                                                     "begun in the last 30 steps of its hold"),
                   probe_rounds: int = typer.Option(0, min=0, help="rounds of release probes at a trained "
                                                    "classifier's mode boundaries before the final training"),

@@ -40,15 +40,17 @@ from modeground.robomimic import write_trajectories
 def manipulation_train_config() -> TrainConfig:
     """The training defaults for manipulation (docs/manipulation-measurements.md): the dynamics loss
     (lambda_d 10) places the reach/contact boundary that no success label constrains;
-    the outcome loss places the modes where letting go succeeds; the initial-mode prior
-    on training states keeps unconstrained states in mode 0; a failure may end outside
-    the final mode (a dropped object); the race keeps the hypothesis with the lowest
-    training loss, dynamics and outcomes included; two restarts, the lower final loss
-    kept, since a race can keep a merged grounding (docs/manipulation-measurements.md, "Restarts")."""
+    the outcome loss (weight 3, so that the push releases' outcomes outweigh the dynamics
+    term's pull on the placing boundary) places the modes where letting go succeeds; the
+    initial-mode prior on training states keeps unconstrained states in mode 0; a failure
+    may end outside the final mode (a dropped object); the race keeps the hypothesis with
+    the lowest training loss, dynamics and outcomes included; three restarts, the lowest
+    final loss kept, since a race can keep a merged or shifted grounding
+    (docs/manipulation-measurements.md, "Restarts" and "Push releases")."""
     return TrainConfig(epochs=200, race_epochs=30, anneal_epochs=30, batch_size=50, failures_keep_final=False,
-                       prior_on_states=True, race_by="loss", restarts=2,
+                       prior_on_states=True, race_by="loss", restarts=3,
                        weights=LossWeights(success=300.0, failure=1.0, init_final=1.0, dynamics=10.0,
-                                           initial_mode_prior=0.3, outcome=1.0))
+                                           initial_mode_prior=0.3, outcome=3.0))
 
 
 @dataclass(frozen=True)
@@ -204,7 +206,8 @@ def _check_probe_settings(out: Path, config: ManipulationRunConfig) -> None:
     previous = out / "config.json"
     if previous.is_file() and (out / "model").exists():
         # a folder written before probes, or before one of their settings, had none of them
-        saved = {**asdict(ProbeConfig()), **read_json(previous).get("probes", {})}
+        # (push releases were off before they were on by default)
+        saved = {**asdict(ProbeConfig(push_releases=0)), **read_json(previous).get("probes", {})}
         if saved != asdict(config.probes):
             raise InputError(f"the models here were trained with other probe settings ({saved}); "
                              "use another '--out' or the same settings", str(out))
