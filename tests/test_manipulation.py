@@ -419,7 +419,7 @@ def test_run_robosuite_end_to_end_and_rerun(tmp_path):
         assert (tmp_path / "run" / name).is_file(), name
     training_states = lambda: {p: p.read_bytes() for p in (tmp_path / "run" / "model").rglob("train_state.json")}
     states = training_states()
-    assert len(states) == 3  # one per restart, the default for manipulation
+    assert len(states) == 2  # one per restart, the default for manipulation
     again = runner.invoke(app, args)  # picks up demos, replays and models
     assert again.exit_code == 0, again.output
     rerun = json.loads((tmp_path / "run" / "results.json").read_text())

@@ -44,11 +44,12 @@ def manipulation_train_config() -> TrainConfig:
     term's pull on the placing boundary) places the modes where letting go succeeds; the
     initial-mode prior on training states keeps unconstrained states in mode 0; a failure
     may end outside the final mode (a dropped object); the race keeps the hypothesis with
-    the lowest training loss, dynamics and outcomes included; three restarts, the lowest
-    final loss kept, since a race can keep a merged or shifted grounding
-    (docs/manipulation-measurements.md, "Restarts" and "Push releases")."""
+    the lowest training loss, dynamics and outcomes included; two restarts, the lower
+    final loss kept, since a race can keep a merged grounding (a third restart kept a
+    shifted grounding of lower loss on Can 1: docs/manipulation-measurements.md,
+    "Restarts" and "Push releases on by default")."""
     return TrainConfig(epochs=200, race_epochs=30, anneal_epochs=30, batch_size=50, failures_keep_final=False,
-                       prior_on_states=True, race_by="loss", restarts=3,
+                       prior_on_states=True, race_by="loss", restarts=2,
                        weights=LossWeights(success=300.0, failure=1.0, init_final=1.0, dynamics=10.0,
                                            initial_mode_prior=0.3, outcome=3.0))
 
