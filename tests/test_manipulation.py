@@ -325,7 +325,7 @@ def test_push_release_stage_replays_releases_at_the_end_of_the_hold(lift, tmp_pa
     monkeypatch.setattr(pipeline, "_replay_stage", None)  # read back, not replayed
     again = pipeline._push_releases(sim, demos, config, tmp_path, log, None)
     assert [len(e) for e in again] == [len(e) for e in pushes]
-    none = pipeline.ManipulationRunConfig(task="lift", demos=2, replays=0, workers=1, probes=ProbeConfig(push_releases=0))
+    none = pipeline.ManipulationRunConfig(task="lift", demos=2, replays=0, workers=1)
     assert pipeline._push_releases(sim, demos, none, tmp_path / "other", log, None) == []
 
 
@@ -334,9 +334,24 @@ def test_folders_from_before_a_probe_setting_resume_as_without_it(tmp_path):
 
     (tmp_path / "model").mkdir()  # trained when probes had only these settings
     (tmp_path / "config.json").write_text(json.dumps({"probes": {"rounds": 0, "per_boundary": 3, "half_width": 15}}))
-    pipeline._check_probe_settings(tmp_path, pipeline.ManipulationRunConfig(probes=ProbeConfig(push_releases=0)))
-    with pytest.raises(InputError, match="other probe settings"):  # they saw no push releases, now on by default
-        pipeline._check_probe_settings(tmp_path, pipeline.ManipulationRunConfig())
+    pipeline._check_probe_settings(tmp_path, pipeline.ManipulationRunConfig())
+    with pytest.raises(InputError, match="other probe settings"):
+        pipeline._check_probe_settings(tmp_path, pipeline.ManipulationRunConfig(probes=ProbeConfig(push_releases=1)))
+    with pytest.raises(InputError, match="other probe settings"):  # Square's default has push releases
+        pipeline._check_probe_settings(tmp_path, pipeline.ManipulationRunConfig.for_task("square"))
+
+
+def test_push_releases_and_their_outcome_weight_are_on_by_default_for_square_alone():
+    from modeground import pipeline_manipulation as pipeline
+
+    for task, push, outcome in (("square", 8, 3.0), ("can", 0, 1.0), ("lift", 0, 1.0)):
+        config = pipeline.ManipulationRunConfig.for_task(task, seed=4)
+        assert (config.probes.push_releases, config.train.weights.outcome, config.train.seed) == (push, outcome, 4)
+    assert pipeline.ManipulationRunConfig.for_task("lift") == pipeline.ManipulationRunConfig()
+    asked = pipeline.ManipulationRunConfig.for_task("can", push_releases=2, probes=ProbeConfig(rounds=1))
+    assert (asked.probes.push_releases, asked.probes.rounds, asked.train.weights.outcome) == (2, 1, 3.0)
+    off = pipeline.ManipulationRunConfig.for_task("square", push_releases=0)
+    assert (off.probes.push_releases, off.train.weights.outcome) == (0, 1.0)
 
 
 def test_hdf5_round_trip_reads_like_robomimic(lift, tmp_path):

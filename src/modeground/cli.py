@@ -280,8 +280,9 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
                   demos: int = typer.Option(10, min=1, help="scripted demonstrations"),
                   replays: int = typer.Option(200, min=1, help="perturbed replays, labelled by the simulator"),
                   workers: int = typer.Option(2, min=1, help="simulator processes for the replays"),
-                  push_releases: int = typer.Option(8, min=0, help="push+release replays per demonstration, "
-                                                    "begun in the last 30 steps of its hold"),
+                  push_releases: Optional[int] = typer.Option(None, min=0, help="push+release replays per "
+                                                              "demonstration, begun in the last 30 steps of its "
+                                                              "hold (default: the task's, 8 for square, else 0)"),
                   probe_rounds: int = typer.Option(0, min=0, help="rounds of release probes at a trained "
                                                    "classifier's mode boundaries before the final training"),
                   epochs: Optional[int] = typer.Option(None, min=1), hypotheses: Optional[int] = typer.Option(None, min=1),
@@ -292,15 +293,17 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
                   out: Path = typer.Option(..., help="run directory (a rerun continues what is there)")) -> None:
     """Manipulation grounding (Table 2): demos, replays in MuJoCo, training with the dynamics loss,
     ablations, mode accuracy against the appendix rules, plots. Needs the [robosuite] extra."""
+    from dataclasses import replace
+
     from modeground.envs.manipulation.probes import ProbeConfig
     from modeground.llm.planner import LLMConfig
-    from modeground.pipeline_manipulation import ManipulationRunConfig, manipulation_train_config, run_manipulation
+    from modeground.pipeline_manipulation import ManipulationRunConfig, run_manipulation
 
     with _user_errors():
-        train = _train_config(seed, epochs, hypotheses, manipulation_train_config(), restarts=restarts)
-        config = ManipulationRunConfig(task=task, seed=seed, demos=demos, replays=replays, workers=workers,
-                                       probes=ProbeConfig(rounds=probe_rounds, push_releases=push_releases), train=train,
-                                       llm=LLMConfig(backend=backend, model=model, base_url=base_url))
+        config = ManipulationRunConfig.for_task(task, seed, push_releases, demos=demos, replays=replays, workers=workers,
+                                                probes=ProbeConfig(rounds=probe_rounds),
+                                                llm=LLMConfig(backend=backend, model=model, base_url=base_url))
+        config = replace(config, train=_train_config(seed, epochs, hypotheses, config.train, restarts=restarts))
         with _progress("", train.total_epochs) as update:
             results = run_manipulation(config, out, progress=update)
     summary = {"mode_accuracy": results["mode_accuracy"],

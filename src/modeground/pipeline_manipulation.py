@@ -37,21 +37,21 @@ from modeground.pipeline import _peak_memory_mb, fit_grounding
 from modeground.robomimic import write_trajectories
 
 
-def manipulation_train_config() -> TrainConfig:
+def manipulation_train_config(push_releases: int = 0) -> TrainConfig:
     """The training defaults for manipulation (docs/manipulation-measurements.md): the dynamics loss
     (lambda_d 10) places the reach/contact boundary that no success label constrains;
-    the outcome loss (weight 3, so that the push releases' outcomes outweigh the dynamics
-    term's pull on the placing boundary) places the modes where letting go succeeds; the
-    initial-mode prior on training states keeps unconstrained states in mode 0; a failure
-    may end outside the final mode (a dropped object); the race keeps the hypothesis with
-    the lowest training loss, dynamics and outcomes included; two restarts, the lower
-    final loss kept, since a race can keep a merged grounding (a third restart kept a
-    shifted grounding of lower loss on Can 1: docs/manipulation-measurements.md,
-    "Restarts" and "Push releases on by default")."""
+    the outcome loss places the modes where letting go succeeds, at weight 3 where the
+    run trains on push releases (``push_releases`` per demonstration), whose outcomes must
+    outweigh the dynamics term's pull on the placing boundary, else 1; the initial-mode
+    prior on training states keeps unconstrained states in mode 0; a failure may end
+    outside the final mode (a dropped object); the race keeps the hypothesis with the
+    lowest training loss, dynamics and outcomes included; two restarts, the lower final
+    loss kept, since a race can keep a merged grounding (docs/manipulation-measurements.md,
+    "Restarts"; a third restart kept a shifted grounding on Can 1: "Push releases on Can and Lift")."""
     return TrainConfig(epochs=200, race_epochs=30, anneal_epochs=30, batch_size=50, failures_keep_final=False,
                        prior_on_states=True, race_by="loss", restarts=2,
                        weights=LossWeights(success=300.0, failure=1.0, init_final=1.0, dynamics=10.0,
-                                           initial_mode_prior=0.3, outcome=3.0))
+                                           initial_mode_prior=0.3, outcome=3.0 if push_releases else 1.0))
 
 
 @dataclass(frozen=True)
@@ -67,6 +67,15 @@ class ManipulationRunConfig:
     probes: ProbeConfig = field(default_factory=ProbeConfig)
     train: TrainConfig = field(default_factory=manipulation_train_config)
     llm: LLMConfig = field(default_factory=LLMConfig)
+
+    @classmethod
+    def for_task(cls, task: str, seed: int = 0, push_releases: int | None = None, **fields) -> "ManipulationRunConfig":
+        """The command's defaults for ``task``: its own push releases (``ManipulationTask.push_releases``)
+        unless ``push_releases`` is given, and the training that goes with them, at ``seed``."""
+        push = get_task(task).push_releases if push_releases is None else push_releases
+        probes = replace(fields.pop("probes", ProbeConfig()), push_releases=push)
+        train = fields.pop("train", replace(manipulation_train_config(push), seed=seed))
+        return cls(task=task, seed=seed, probes=probes, train=train, **fields)
 
 
 def record_demos(sim: ManipulationSim, count: int, seed: int, max_tries: int = 3) -> tuple[list[Episode], int]:
@@ -207,8 +216,7 @@ def _check_probe_settings(out: Path, config: ManipulationRunConfig) -> None:
     previous = out / "config.json"
     if previous.is_file() and (out / "model").exists():
         # a folder written before probes, or before one of their settings, had none of them
-        # (push releases were off before they were on by default)
-        saved = {**asdict(ProbeConfig(push_releases=0)), **read_json(previous).get("probes", {})}
+        saved = {**asdict(ProbeConfig()), **read_json(previous).get("probes", {})}
         if saved != asdict(config.probes):
             raise InputError(f"the models here were trained with other probe settings ({saved}); "
                              "use another '--out' or the same settings", str(out))

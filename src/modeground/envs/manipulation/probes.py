@@ -35,7 +35,7 @@ class ProbeConfig:
     rounds: int = 0
     per_boundary: int = 3
     half_width: int = 15
-    push_releases: int = 8
+    push_releases: int = 0
     push_window: int = 30
 
 

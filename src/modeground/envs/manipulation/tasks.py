@@ -10,7 +10,13 @@ from modeground.errors import InputError
 @dataclass(frozen=True)
 class ManipulationTask:
     """``object`` and ``target`` are the names the features use (``cube_pos``, ``peg_pos``);
-    ``num_modes`` is the number of ground-truth modes of the paper's appendix."""
+    ``num_modes`` is the number of ground-truth modes of the paper's appendix;
+    ``push_releases`` the ``push+release`` replays per demonstration that ``modeground run
+    robosuite`` makes by default (``probes.plan_push_releases``). They are for a task whose
+    last mode has something other than the hand hold the object (Square's peg): there,
+    letting go while pushed aside succeeds only in that mode. On Can and Lift nothing
+    holds the object but the hand and the bin or table, and they shift the grounding
+    (docs/manipulation-measurements.md, "Push releases on Can and Lift")."""
 
     name: str
     env_name: str
@@ -18,6 +24,7 @@ class ManipulationTask:
     object: str
     num_modes: int
     target: str | None = None
+    push_releases: int = 0
 
     @property
     def features(self) -> tuple[tuple[str, int], ...]:
@@ -38,7 +45,7 @@ TASKS = {
     "lift": ManipulationTask("lift", "Lift", "lift the cube from the table", "cube", 3),
     "can": ManipulationTask("can", "PickPlaceCan", "move the can from tray 1 to tray 2", "can", 3),
     "square": ManipulationTask("square", "NutAssemblySquare", "fit the square nut onto the square peg",
-                               "nut", 4, target="peg"),
+                               "nut", 4, target="peg", push_releases=8),
 }
 
 
