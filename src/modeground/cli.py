@@ -304,7 +304,7 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
                                                 probes=ProbeConfig(rounds=probe_rounds),
                                                 llm=LLMConfig(backend=backend, model=model, base_url=base_url))
         config = replace(config, train=_train_config(seed, epochs, hypotheses, config.train, restarts=restarts))
-        with _progress("", train.total_epochs) as update:
+        with _progress("", config.train.total_epochs) as update:
             results = run_manipulation(config, out, progress=update)
     summary = {"mode_accuracy": results["mode_accuracy"],
                **{f"{k}_accuracy": v["mode_accuracy"] for k, v in results["ablations"].items()},

@@ -47,7 +47,7 @@ def manipulation_train_config(push_releases: int = 0) -> TrainConfig:
     outside the final mode (a dropped object); the race keeps the hypothesis with the
     lowest training loss, dynamics and outcomes included; two restarts, the lower final
     loss kept, since a race can keep a merged grounding (docs/manipulation-measurements.md,
-    "Restarts"; a third restart kept a shifted grounding on Can 1: "Push releases on Can and Lift")."""
+    "Restarts"; a third restart kept a shifted grounding on Can 1: "Push releases on by default for Square")."""
     return TrainConfig(epochs=200, race_epochs=30, anneal_epochs=30, batch_size=50, failures_keep_final=False,
                        prior_on_states=True, race_by="loss", restarts=2,
                        weights=LossWeights(success=300.0, failure=1.0, init_final=1.0, dynamics=10.0,
