@@ -448,7 +448,7 @@ def test_run_robosuite_end_to_end_and_rerun(tmp_path):
     assert other.exit_code == 2 and "holds 4 replays" in other.output
     probed = runner.invoke(app, [*args, "--probe-rounds", "1"])  # the models here saw no probes
     assert probed.exit_code == 2 and "other probe settings" in probed.output
-    pushed = runner.invoke(app, [*args, "--push-releases", "0"])  # they saw push releases
+    pushed = runner.invoke(app, [*args[:-4], *args[-2:]])  # they saw push releases, which Lift's default has not
     assert pushed.exit_code == 2 and "other probe settings" in pushed.output
     assert training_states() == states
 
