@@ -14,8 +14,9 @@ one simulator with that of the worker pool. ``step`` times, in one process, the 
 and backward pass of one race batch's losses (all hypotheses; the outcome loss, the prior
 and the optimizer step left out) on a run directory's demos and replays, with and without
 the dynamics loss: psi's share of training. ``retrain`` trains GLiDE alone on a run
-directory's demos and replays (plus ``--extra`` files in the same layout) with
-``--set`` changes to the manipulation training settings, and appends its accuracy and
+directory's demos, replays and, where the run made them, push releases (plus ``--extra``
+files in the same layout) with ``--set`` changes to the run's training settings (those
+of its push releases), and appends its accuracy and
 per-sample confusion to ``--log``: how the levers of docs/manipulation-measurements.md
 were measured.
 """
@@ -156,9 +157,11 @@ def retrain(args) -> None:
     sim = ManipulationSim(task)
     spec = TaskSpec.load(args.run / "spec.json")
     demos = load_episodes(task, args.run / "demos.hdf5")
-    replays = load_episodes(task, args.run / "replays.hdf5") + [e for f in args.extra for e in load_episodes(task, f)]
+    push = run_config.get("probes", {}).get("push_releases", 0)  # the run's own, trained on as the pipeline does
+    files = [args.run / "replays.hdf5", *([args.run / "probes" / "push.hdf5"] if push else []), *args.extra]
+    replays = [e for f in files for e in load_episodes(task, f)]
     seed = run_config["seed"] if args.seed is None else args.seed
-    config = _with_settings(replace(manipulation_train_config(), seed=seed), args.set)
+    config = _with_settings(replace(manipulation_train_config(push), seed=seed), args.set)
     started = time.perf_counter()
     model, summary = fit_grounding(spec, to_trajectory_set(task, demos + replays), config, args.out, resume=True)
     demo_set = to_trajectory_set(task, demos).select_features(spec.features)
