@@ -71,11 +71,12 @@ class ManipulationRunConfig:
     @classmethod
     def for_task(cls, task: str, seed: int = 0, push_releases: int | None = None, **fields) -> "ManipulationRunConfig":
         """The command's defaults for ``task``: its own push releases (``ManipulationTask.push_releases``)
-        unless ``push_releases`` is given, and the training that goes with them, at ``seed``."""
+        unless ``push_releases`` is given, which set ``probes.push_releases`` (``probes``' other
+        settings are kept), and the training that goes with them, at ``seed``."""
         push = get_task(task).push_releases if push_releases is None else push_releases
         probes = replace(fields.pop("probes", ProbeConfig()), push_releases=push)
-        train = fields.pop("train", replace(manipulation_train_config(push), seed=seed))
-        return cls(task=task, seed=seed, probes=probes, train=train, **fields)
+        return cls(task=task, seed=seed, probes=probes, train=replace(manipulation_train_config(push), seed=seed),
+                   **fields)
 
 
 def record_demos(sim: ManipulationSim, count: int, seed: int, max_tries: int = 3) -> tuple[list[Episode], int]:
