@@ -64,10 +64,18 @@ def show(args) -> None:
         cells = [" / ".join(_accuracy(r, method) for r in rows if r["task"] == t) for t in tasks]
         print(f"| {method} | " + " | ".join(cells) + " |")
     for r in rows:
-        print(f"{r['task']} seed {r['seed']}: {r['replays']} replays in {r['replay_seconds']:.0f} s "
-              f"({60 * r['replays'] / r['replay_seconds']:.1f}/min, {r['replay_success_fraction']:.0%} successful), "
-              f"training {r['train_seconds']:.0f} s, whole run {r['wall_seconds']:.0f} s, "
-              f"peak {r['peak_memory_mb']:.0f} MB")
+        replays = f"{r['replays']} replays in {_seconds(r, 'replay_seconds')}"
+        if r.get("replay_seconds"):
+            replays += f" ({60 * r['replays'] / r['replay_seconds']:.1f}/min)"
+        print(f"{r['task']} seed {r['seed']}: {replays}, {r['replay_success_fraction']:.0%} successful, "
+              f"training {_seconds(r, 'train_seconds')}, whole run {_seconds(r, 'wall_seconds')}, "
+              f"peak {r.get('peak_memory_mb') or 0:.0f} MB")
+
+
+def _seconds(row: dict, key: str) -> str:
+    """``row[key]`` in whole seconds; "-" where the row lacks it (one built from a run's
+    results.json rather than by ``table``, which adds ``wall_seconds``)."""
+    return f"{row[key]:.0f} s" if row.get(key) is not None else "-"
 
 
 def _accuracy(row: dict, method: str) -> str:
@@ -149,7 +157,7 @@ def retrain(args) -> None:
     from modeground.envs.manipulation.tasks import get_task
     from modeground.evaluate import mode_accuracy
     from modeground.pipeline import fit_grounding
-    from modeground.pipeline_manipulation import manipulation_train_config
+    from modeground.pipeline_manipulation import manipulation_train_config, push_release_file
     from modeground.spec import TaskSpec
 
     run_config = json.loads((args.run / "config.json").read_text())
@@ -158,7 +166,7 @@ def retrain(args) -> None:
     spec = TaskSpec.load(args.run / "spec.json")
     demos = load_episodes(task, args.run / "demos.hdf5")
     push = run_config.get("probes", {}).get("push_releases", 0)  # the run's own, trained on as the pipeline does
-    files = [args.run / "replays.hdf5", *([args.run / "probes" / "push.hdf5"] if push else []), *args.extra]
+    files = [args.run / "replays.hdf5", *([push_release_file(args.run)] if push else []), *args.extra]
     replays = [e for f in files for e in load_episodes(task, f)]
     seed = run_config["seed"] if args.seed is None else args.seed
     config = _with_settings(replace(manipulation_train_config(push), seed=seed), args.set)

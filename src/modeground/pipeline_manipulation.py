@@ -170,13 +170,18 @@ def _replay_stage(sim: ManipulationSim, paths: list[ReplayPath], plan: list, pat
     return replays
 
 
+def push_release_file(out: Path) -> Path:
+    """Where the run in ``out`` keeps its push releases, when its ``probes.push_releases`` asks for them."""
+    return out / "probes" / "push.hdf5"
+
+
 def _push_releases(sim: ManipulationSim, demos: list[Episode], config: ManipulationRunConfig, out: Path,
                    log: StageLog, progress) -> list[Episode]:
     """``config.probes.push_releases`` push releases per demonstration at the end of its
-    hold (:func:`probes.plan_push_releases`), in ``out/probes/push.hdf5``; read back when complete."""
+    hold (:func:`probes.plan_push_releases`), in :func:`push_release_file`; read back when complete."""
     if not config.probes.push_releases:
         return []
-    path = out / "probes" / "push.hdf5"
+    path = push_release_file(out)
     if path.is_file():
         return load_episodes(sim.task, path)
     paths = [ReplayPath.of(sim.task, d) for d in demos]
