@@ -64,18 +64,18 @@ def show(args) -> None:
         cells = [" / ".join(_accuracy(r, method) for r in rows if r["task"] == t) for t in tasks]
         print(f"| {method} | " + " | ".join(cells) + " |")
     for r in rows:
-        replays = f"{r['replays']} replays in {_seconds(r, 'replay_seconds')}"
+        replays = f"{r['replays']} replays in {_amount(r, 'replay_seconds', 's')}"
         if r.get("replay_seconds"):
             replays += f" ({60 * r['replays'] / r['replay_seconds']:.1f}/min)"
         print(f"{r['task']} seed {r['seed']}: {replays}, {r['replay_success_fraction']:.0%} successful, "
-              f"training {_seconds(r, 'train_seconds')}, whole run {_seconds(r, 'wall_seconds')}, "
-              f"peak {r.get('peak_memory_mb') or 0:.0f} MB")
+              f"training {_amount(r, 'train_seconds', 's')}, whole run {_amount(r, 'wall_seconds', 's')}, "
+              f"peak {_amount(r, 'peak_memory_mb', 'MB')}")
 
 
-def _seconds(row: dict, key: str) -> str:
-    """``row[key]`` in whole seconds; "-" where the row lacks it (one built from a run's
-    results.json rather than by ``table``, which adds ``wall_seconds``)."""
-    return f"{row[key]:.0f} s" if row.get(key) is not None else "-"
+def _amount(row: dict, key: str, unit: str) -> str:
+    """``row[key]`` rounded, with its unit; "-" where the row lacks it (one built from a
+    run's results.json rather than by ``table``, which adds ``wall_seconds``)."""
+    return f"{row[key]:.0f} {unit}" if row.get(key) is not None else "-"
 
 
 def _accuracy(row: dict, method: str) -> str:
