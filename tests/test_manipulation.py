@@ -393,6 +393,32 @@ def test_hdf5_round_trip_reads_like_robomimic(lift, tmp_path):
     assert data.lengths.tolist() == [len(d) for d in demos]
 
 
+def test_states_are_recomputed_in_the_model_their_file_names(lift, tmp_path):
+    """robomimic's demonstrations each carry the MJCF their states belong to (Lift draws its
+    cube's size per model): recomputing features loads it, and a broken one is refused."""
+    from modeground.robomimic import Trajectory
+
+    sim, demos = lift
+    task = TASKS["lift"]
+    xml = sim.model_xml()
+    size = "0.0212739 0.0205396 0.0200819"  # the cube of seed 0's model, visual and collision geoms
+    assert xml.count(size) == 2
+    larger = xml.replace(size, "0.03 0.03 0.03")
+    bare = [Trajectory({}, d.actions, d.states, model_file=larger) for d in demos]
+    write_trajectories(tmp_path / "ph.hdf5", bare, sim.env_args())
+    other = ManipulationSim(task)
+    recomputed = load_episodes(task, tmp_path / "ph.hdf5", other)
+    cube = other.env.sim.model.geom_name2id("cube_g0")
+    np.testing.assert_allclose(other.env.sim.model.geom_size[cube], [0.03, 0.03, 0.03])
+    np.testing.assert_allclose(recomputed[1].features, demos[1].features, atol=1e-5)  # poses come from the states
+    # the larger cube is touched before the fingers reach the original's faces
+    assert recomputed[1].contact.sum() > demos[1].contact.sum()
+    bare[1].model_file = "<mujoco><worldbody><geom type='nonsense'/></worldbody></mujoco>"
+    write_trajectories(tmp_path / "broken.hdf5", bare, sim.env_args())
+    with pytest.raises(InputError, match=r"demo_1.*'model_file' does not load"):
+        load_episodes(task, tmp_path / "broken.hdf5", other)
+
+
 def test_interrupted_generation_resumes_to_the_same_file(lift, tmp_path):
     sim, demos = lift
     config = ReplayConfig(kinds=("detour", "gripper", "stop"), seed=3)

@@ -24,7 +24,8 @@ def episode_to_trajectory(task: ManipulationTask, episode: Episode, model_file: 
 
 def trajectory_to_episode(task: ManipulationTask, traj: Trajectory, sim=None, where: str = "") -> Episode:
     """Features from ``obs`` when it holds all of the task's (our files), else recomputed
-    from ``states`` in ``sim`` (robomimic's own files, whose obs use other names and frames).
+    from ``states`` in ``sim`` (robomimic's own files, whose obs use other names and frames),
+    after loading the trajectory's ``model_file`` into it where it has one.
     Quaternions from ``obs`` are re-signed as this version signs them (earlier versions
     put objects' on ``w >= 0``; ``features.py``)."""
     if all(name in traj.obs for name, _ in task.features) and traj.contact is not None:
@@ -36,6 +37,8 @@ def trajectory_to_episode(task: ManipulationTask, traj: Trajectory, sim=None, wh
         if sim is None:
             raise InputError("the file's obs lack this task's features, and recomputing them from 'states' "
                              "needs the simulator (install the [robosuite] extra)", where)
+        if traj.model_file:
+            sim.load_model(traj.model_file, where)
         features, contact, object_pos = replay_states(sim, traj.states, where)
     success = traj.success if traj.success is not None else True
     return Episode(np.asarray(features, dtype=np.float32), traj.actions, traj.states, np.asarray(contact, bool),
