@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import h5py
 import numpy as np
@@ -395,15 +396,15 @@ def test_hdf5_round_trip_reads_like_robomimic(lift, tmp_path):
 
 def test_states_are_recomputed_in_the_model_their_file_names(lift, tmp_path):
     """robomimic's demonstrations each carry the MJCF their states belong to (Lift draws its
-    cube's size per model): recomputing features loads it, and a broken one is refused."""
+    cube's size per model): recomputing features loads it, and a broken one is refused.
+    Each simulator names its own model, though MuJoCo saves the last one parsed anywhere."""
     from modeground.robomimic import Trajectory
 
     sim, demos = lift
     task = TASKS["lift"]
-    xml = sim.model_xml()
-    size = "0.0212739 0.0205396 0.0200819"  # the cube of seed 0's model, visual and collision geoms
-    assert xml.count(size) == 2
-    larger = xml.replace(size, "0.03 0.03 0.03")
+    ManipulationSim(TASKS["square"])  # MuJoCo's "last parsed model" is now the square's
+    larger, count = re.subn(r'(name="cube_g0(?:_vis)?" size=)"[^"]*"', r'\1"0.03 0.03 0.03"', sim.model_xml())
+    assert count == 2  # the cube's collision and visual geoms
     bare = [Trajectory({}, d.actions, d.states, model_file=larger) for d in demos]
     write_trajectories(tmp_path / "ph.hdf5", bare, sim.env_args())
     other = ManipulationSim(task)

@@ -81,7 +81,9 @@ class ManipulationSim:
                               use_camera_obs=False, use_object_obs=True, control_freq=CONTROL_FREQ, horizon=horizon,
                               ignore_done=True, hard_reset=False, reward_shaping=False, seed=0)
         self.env.reset()
-        self._loaded_xml = None
+        # MuJoCo saves the last model parsed in the process, whichever simulator parsed it,
+        # so this one's is taken now
+        self._xml = self.env.sim.model.get_xml()
         self._bind()
 
     # --- handles into the MuJoCo model ----------------------------------------------
@@ -169,20 +171,20 @@ class ManipulationSim:
         self.env.sim.forward()
 
     def model_xml(self) -> str:
-        return self.env.sim.model.get_xml()
+        return self._xml
 
     def load_model(self, xml: str, where: str = "") -> None:
         """Rebuilds the simulator from an MJCF string, a file's ``model_file``, as robomimic
         does before restoring a demonstration's states: they belong to that model (Lift draws
         its cube's size when it builds one). Asset paths are pointed at this robosuite
         install; the same string twice loads once."""
-        if xml in (self._loaded_xml, self.model_xml()):
+        if xml == self._xml:
             return
         try:
             self.env.reset_from_xml_string(self.env.edit_model_xml(xml))
         except Exception as error:  # MuJoCo's XML and compile errors have no common type
             raise InputError(f"'model_file' does not load in this robosuite ({error})", where) from error
-        self._loaded_xml = xml
+        self._xml = xml
         self._bind()
 
     def env_args(self) -> dict:
