@@ -25,7 +25,7 @@ from modeground.envs.manipulation.generate import generate_replays  # noqa: E402
 from modeground.envs.manipulation.replay import Path, Perturbation, ReplayConfig, plan_replays, replay  # noqa: E402
 from modeground.envs.manipulation.scripted import SCRIPTS, run_script, scripted_demo  # noqa: E402
 from modeground.envs.manipulation.sim import ManipulationSim  # noqa: E402
-from modeground.robomimic import read_trajectories, write_trajectories  # noqa: E402
+from modeground.robomimic import Trajectory, read_trajectories, write_trajectories  # noqa: E402
 
 
 def test_pose_features_by_hand():
@@ -380,8 +380,6 @@ def test_hdf5_round_trip_reads_like_robomimic(lift, tmp_path):
     np.testing.assert_array_equal(load_episodes(task, tmp_path / "flipped.hdf5")[1].features, demos[1].features)
     # a file with robosuite's own obs keys only, as robomimic writes: features and contacts
     # are recomputed from the states
-    from modeground.robomimic import Trajectory
-
     bare = [Trajectory({"robot0_eef_pos": d.features[:, :3]}, d.actions, d.states) for d in demos]
     write_trajectories(tmp_path / "ph.hdf5", bare, sim.env_args())
     with pytest.raises(InputError, match="needs the simulator"):
@@ -398,8 +396,6 @@ def test_states_are_recomputed_in_the_model_their_file_names(lift, tmp_path):
     """robomimic's demonstrations each carry the MJCF their states belong to (Lift draws its
     cube's size per model): recomputing features loads it, and a broken one is refused.
     Each simulator names its own model, though MuJoCo saves the last one parsed anywhere."""
-    from modeground.robomimic import Trajectory
-
     sim, demos = lift
     task = TASKS["lift"]
     ManipulationSim(TASKS["square"])  # MuJoCo's "last parsed model" is now the square's
