@@ -86,3 +86,18 @@ def test_select_features_by_name_and_vector_prefix():
         data.select_features(["can_quat"])
     unnamed = TrajectorySet(states, np.array([True, False]))
     assert unnamed.select_features(["x", "y"]) is unnamed
+
+
+def test_state_changes_see_through_a_quaternion_sign_flip():
+    turn = np.array([[0, 0, np.sin(a / 2), np.cos(a / 2)] for a in (2.9, 3.0, 3.1)])
+    turn[2] *= -1  # the third state's sign chosen the other way: the same rotation as +turn[2]
+    position = np.array([[0.0], [0.5], [1.5]])
+    states = np.concatenate([position, turn, position], axis=1)[None].astype(np.float32)
+    names = ("x", "nut_quat[0]", "nut_quat[1]", "nut_quat[2]", "nut_quat[3]", "y")
+    changes = TrajectorySet(states, np.array([True]), feature_names=names).state_changes()
+    assert changes.shape == (1, 2, 6)
+    np.testing.assert_allclose(changes[0, :, [0, 5]], [[0.5, 1.0], [0.5, 1.0]])
+    assert np.abs(changes[0, :, 1:5]).max() < 0.06  # a tenth of a radian each step, not a jump of 2
+    np.testing.assert_allclose(changes[0, 1, 1:5], -turn[2] - turn[1], atol=1e-6)
+    unnamed = TrajectorySet(states, np.array([True])).state_changes()  # x0.. x5: no quaternion known
+    assert np.abs(unnamed[0, 1, 1:5]).max() > 1.9

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -70,6 +71,19 @@ class TrajectorySet:
         for array in (self.states[self.mask], self.success, self.lengths, self.perturbed_steps):
             digest.update(np.ascontiguousarray(array).tobytes())
         return digest.hexdigest()
+
+    def state_changes(self) -> np.ndarray:
+        """``(N, T-1, D) float32``: ``s_{t+1} - s_t``, each quaternion (the columns
+        ``<name>_quat[0..3]``, see :func:`quaternion_columns`) taken at its sign nearest the
+        step before. q and -q are one rotation, and features choose a sign per state, so a
+        rotation that crosses where that choice flips (an object tumbling) would otherwise
+        show a jump of about 2 that no motion made."""
+        changes = self.states[:, 1:] - self.states[:, :-1]
+        for columns in quaternion_columns(self.feature_names):
+            before, after = self.states[:, :-1][..., columns], self.states[:, 1:][..., columns]
+            flipped = (before * after).sum(-1, keepdims=True) < 0
+            changes[..., columns] = np.where(flipped, -after, after) - before
+        return changes
 
     @property
     def perturbed(self) -> np.ndarray:
@@ -177,6 +191,17 @@ class TrajectorySet:
             sum((s.perturbations for s in sets), ()),
             np.concatenate([s.perturbed_steps for s in sets]),
         )
+
+
+def quaternion_columns(feature_names: tuple[str, ...]) -> list[list[int]]:
+    """The column indices of each quaternion feature, ``<name>_quat[0]`` to ``[3]`` in
+    order, as robosuite and robomimic name them."""
+    groups = {}
+    for column, name in enumerate(feature_names):
+        match = re.fullmatch(r"(.+_quat)\[([0-3])\]", name)
+        if match:
+            groups.setdefault(match.group(1), {})[int(match.group(2))] = column
+    return [[parts[i] for i in range(4)] for parts in groups.values() if len(parts) == 4]
 
 
 def _perturbations_from(arrays: dict, lengths: np.ndarray, src: str) -> tuple[tuple[str, ...], np.ndarray | None]:

@@ -111,7 +111,7 @@ class _Batchable:
     mask: torch.Tensor     # (N, T) bool
     success: torch.Tensor  # (N,) bool
     lengths: torch.Tensor  # (N,) int64
-    deltas: torch.Tensor | None = None  # (N, T-1, D) s_{t+1} - s_t over its spread, for L_dyn
+    deltas: torch.Tensor | None = None  # (N, T-1, D) s_{t+1} - s_t (data.state_changes) over its spread, for L_dyn
     positions: torch.Tensor | None = None  # (N, T, D) s_t standardised, psi's state input
     onsets: _Onsets | None = None  # the perturbed replays' onset states, for the outcome loss
 
@@ -119,7 +119,7 @@ class _Batchable:
     def of(cls, data: TrajectorySet, device: torch.device, with_deltas: bool = False) -> _Batchable:
         deltas = positions = None
         if with_deltas:
-            raw = data.states[:, 1:] - data.states[:, :-1]
+            raw = data.state_changes()
             scale = raw[data.mask[:, 1:]].std(0).clip(1e-6)
             deltas = torch.from_numpy((raw / scale).astype(np.float32)).to(device)
             valid = data.states[data.mask]
