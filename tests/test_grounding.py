@@ -74,6 +74,33 @@ def test_training_dynamics_loss_pairs_each_change_with_the_next_and_skips_paddin
     assert dyn.item() == pytest.approx(0.0, abs=1e-10)
 
 
+def test_dynamics_loss_does_not_depend_on_the_sign_each_quaternion_is_written_in():
+    # q and -q are one rotation: a turn about z written with random signs after the first step
+    # has the changes of the same turn written with one sign (the paper's psi sees changes alone)
+    from modeground.data import TrajectorySet
+    from modeground.grounding.train import _Batchable
+
+    rng = np.random.default_rng(0)
+    angles = np.cumsum(rng.uniform(0.05, 0.15, size=(3, 12)), axis=1)
+    quats = np.stack([np.zeros_like(angles), np.zeros_like(angles), np.sin(angles / 2), np.cos(angles / 2)], axis=-1)
+    names = ("cube_quat[0]", "cube_quat[1]", "cube_quat[2]", "cube_quat[3]", "x")
+    position = rng.normal(size=(3, 12, 1))
+    model = ModeClassifier(ClassifierConfig(5, 1, (4,)))  # one mode: beliefs that the signs cannot move
+    psi = DynamicsModel(heads=1, num_modes=1, dim=5, with_state=False)
+    with torch.no_grad():
+        psi.weight.add_(0.1 * torch.randn(psi.weight.shape, generator=torch.Generator().manual_seed(0)))
+
+    def dyn(quats):
+        states = np.concatenate([quats, position], axis=-1).astype(np.float32)
+        batch = _Batchable.of(TrajectorySet(states, np.ones(3, bool), feature_names=names), torch.device("cpu"),
+                              with_deltas=True)
+        return batch.losses(model, torch.ones(1, 1), LossWeights(dynamics=1.0), dynamics=psi)["dyn"].item()
+
+    signs = rng.choice([-1.0, 1.0], size=(3, 12, 1))
+    signs[:, 0] = 1.0
+    assert dyn(quats * signs) == pytest.approx(dyn(quats), rel=1e-5)
+
+
 def test_no_dynamics_state_ablation_trains_the_papers_psi(small_problem):
     from dataclasses import replace
 

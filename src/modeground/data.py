@@ -74,15 +74,14 @@ class TrajectorySet:
 
     def state_changes(self) -> np.ndarray:
         """``(N, T-1, D) float32``: ``s_{t+1} - s_t``, each quaternion (the columns
-        ``<name>_quat[0..3]``, see :func:`quaternion_columns`) taken at its sign nearest the
-        step before. q and -q are one rotation, and features choose a sign per state, so a
-        rotation that crosses where that choice flips (an object tumbling) would otherwise
-        show a jump of about 2 that no motion made."""
+        ``<name>_quat[0..3]``, see :func:`quaternion_columns`) made continuous along its
+        trajectory first (:func:`continuous_quaternions`). q and -q are one rotation and
+        features choose a sign per state, so a rotation that crosses where that choice flips
+        (an object tumbling) would otherwise show a jump of about 2 that no motion made."""
         changes = self.states[:, 1:] - self.states[:, :-1]
         for columns in quaternion_columns(self.feature_names):
-            before, after = self.states[:, :-1][..., columns], self.states[:, 1:][..., columns]
-            flipped = (before * after).sum(-1, keepdims=True) < 0
-            changes[..., columns] = np.where(flipped, -after, after) - before
+            quats = continuous_quaternions(self.states[..., columns])
+            changes[..., columns] = quats[:, 1:] - quats[:, :-1]
         return changes
 
     @property
@@ -191,6 +190,14 @@ class TrajectorySet:
             sum((s.perturbations for s in sets), ()),
             np.concatenate([s.perturbed_steps for s in sets]),
         )
+
+
+def continuous_quaternions(quats: np.ndarray) -> np.ndarray:
+    """``quats: (N, T, 4)`` -> the same rotations, each step's sign the one nearest the
+    step before (the first step's kept as it is written), so no step jumps from q to -q."""
+    pair_signs = np.where((quats[:, 1:] * quats[:, :-1]).sum(-1, keepdims=True) < 0, -1.0, 1.0)
+    signs = np.concatenate([np.ones_like(pair_signs[:, :1]), np.cumprod(pair_signs, axis=1)], axis=1)
+    return (quats * signs).astype(quats.dtype)
 
 
 def quaternion_columns(feature_names: tuple[str, ...]) -> list[list[int]]:
