@@ -265,6 +265,24 @@ def test_perturbations_change_the_outcome_as_expected(lift):
     assert release_onset(pushed)[:2] == ("push release", record["toggle_start"])
 
 
+def test_a_replay_ends_once_the_task_has_been_done_for_the_hold(lift):
+    sim, demos = lift
+    path = Path.of(TASKS["lift"], demos[0])
+    held = replay(sim, path, Perturbation(), ReplayConfig(success_hold=10))
+    assert held.success and sim.success()
+    full = replay(sim, path, Perturbation(), ReplayConfig(success_hold=None))
+    assert full.success and len(full) > len(held) + 10
+    np.testing.assert_array_equal(held.states, full.states[:len(held)])
+
+    def done(state) -> bool:
+        sim.reset_to(state)
+        return sim.success()
+
+    # the check held after each of the last 10 actions (the state after the last is not a row), not before
+    assert all(done(state) for state in held.states[-9:])
+    assert not done(held.states[-10])
+
+
 def test_replays_are_reproducible_whatever_ran_before(lift):
     sim, demos = lift
     path = Path.of(TASKS["lift"], demos[1])
@@ -340,6 +358,20 @@ def test_folders_from_before_a_probe_setting_resume_as_without_it(tmp_path):
         pipeline._check_probe_settings(tmp_path, pipeline.ManipulationRunConfig(probes=ProbeConfig(push_releases=1)))
     with pytest.raises(InputError, match="other probe settings"):  # Square's default has push releases
         pipeline._check_probe_settings(tmp_path, pipeline.ManipulationRunConfig.for_task("square"))
+
+
+def test_replays_made_before_they_ended_at_success_are_not_read_back_as_if_they_had(tmp_path):
+    from dataclasses import asdict
+
+    from modeground import pipeline_manipulation as pipeline
+
+    before = {k: v for k, v in asdict(ReplayConfig()).items() if k != "success_hold"}
+    (tmp_path / "config.json").write_text(json.dumps({"replay": before}))
+    pipeline._check_replay_settings(tmp_path, pipeline.ManipulationRunConfig())  # no replays here yet
+    (tmp_path / "replays.hdf5").touch()
+    with pytest.raises(InputError, match="other replay settings"):
+        pipeline._check_replay_settings(tmp_path, pipeline.ManipulationRunConfig())
+    pipeline._check_replay_settings(tmp_path, pipeline.ManipulationRunConfig(replay=ReplayConfig(success_hold=None)))
 
 
 def test_push_releases_and_their_outcome_weight_are_on_by_default_for_square_alone():

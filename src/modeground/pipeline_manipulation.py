@@ -31,7 +31,7 @@ from modeground.evaluate import mode_accuracy
 from modeground.grounding.ablations import MANIPULATION_ABLATIONS, ablate
 from modeground.grounding.losses import LossWeights
 from modeground.grounding.train import TrainConfig
-from modeground.io import read_json, write_json_atomic
+from modeground.io import json_form, read_json, write_json_atomic
 from modeground.llm.planner import LLMConfig, plan_task
 from modeground.pipeline import _peak_memory_mb, fit_grounding
 from modeground.robomimic import write_trajectories
@@ -228,6 +228,23 @@ def _check_probe_settings(out: Path, config: ManipulationRunConfig) -> None:
                              "use another '--out' or the same settings", str(out))
 
 
+# replay settings added since a folder was written, at the value that gives its replays'
+# behaviour (not today's default): they were made without it
+REPLAY_SETTINGS_BEFORE = {"success_hold": None}
+
+
+def _check_replay_settings(out: Path, config: ManipulationRunConfig) -> None:
+    """Refuses a folder whose replays were made with other replay settings: complete replay
+    files are read back as they are, and would stand for replays these settings make otherwise."""
+    previous = out / "config.json"
+    made = [f for f in (out / "replays.hdf5", push_release_file(out)) if f.is_file()]
+    if previous.is_file() and made:
+        saved = {**json_form(ReplayConfig()), **REPLAY_SETTINGS_BEFORE, **read_json(previous).get("replay", {})}
+        if saved != json_form(config.replay):
+            raise InputError(f"the replays here ({', '.join(f.name for f in made)}) were made with other replay "
+                             f"settings ({saved}); use another '--out' or the same settings", str(out))
+
+
 def run_manipulation(config: ManipulationRunConfig, out: str | Path,
                      progress: Callable[..., None] | None = None) -> dict:
     """The whole loop in ``out``; returns (and writes) ``results.json``'s content.
@@ -240,6 +257,7 @@ def run_manipulation(config: ManipulationRunConfig, out: str | Path,
     spec = plan.spec
     out.mkdir(parents=True, exist_ok=True)
     _check_probe_settings(out, config)
+    _check_replay_settings(out, config)
     write_json_atomic(out / "config.json", asdict(config))
     spec.save(out / "spec.json")
     (out / "plan_reply.txt").write_text(plan.replies[-1])

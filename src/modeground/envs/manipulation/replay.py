@@ -52,6 +52,7 @@ class ReplayConfig:
     tolerance: float = 0.015        # how close counts as "at" a path point
     lookahead: int = 3
     settle_steps: int = 15          # held at the path's end before the success check
+    success_hold: int | None = 10   # the replay ends once the success check has held this many steps; None: never
     extra_steps: int = 200          # a replay stuck behind an obstacle ends this far past the demo's length
     seed: int = 0
 
@@ -196,17 +197,28 @@ class PathTracker:
 
 
 def replay(sim: ManipulationSim, path: Path, perturbation: Perturbation, config: ReplayConfig) -> Episode:
-    """One replay from the path's first state; ``success`` is the simulator's check at the end."""
+    """One replay from the path's first state; ``success`` is the simulator's check at the end.
+
+    It ends ``settle_steps`` after the path's end, or as soon as the success check has held
+    ``config.success_hold`` steps in a row, as robosuite's demonstration collection ends an
+    episode (its ``task_completion_hold_count``). A replay that has done the task early (a
+    nut let go over its peg) would otherwise follow the rest of the path with the task
+    done, and those steps, in the final mode by L_final, gave that mode the dynamics of a
+    hand moving about a placed object: on Square the dynamics loss then preferred a last
+    mode that begins at the release (docs/manipulation-measurements.md, "Replays end when
+    the task is done")."""
     sim.reset_to(path.start_state)
     tracker = PathTracker(path, perturbation, config)
     recorder = EpisodeRecorder(sim)
     max_steps = len(path) + config.extra_steps
-    settle = 0
-    while settle < config.settle_steps and len(recorder.rows["actions"]) < max_steps:
+    hold = config.success_hold or max_steps + 1
+    settle = held = 0
+    while settle < config.settle_steps and held < hold and len(recorder.rows["actions"]) < max_steps:
         poses = sim.raw_poses()
         target, rot, gripper = tracker.command(poses["eef_pos"])
         recorder.step(pose_action(poses["eef_pos"], quat_to_matrix(poses["eef_quat"]), target, rot, gripper))
         settle += tracker.done
+        held = held + 1 if sim.success() else 0
     record = perturbation.to_dict()
     if perturbation.kind == "push+release":
         record.update(push_began=tracker.push_began, toggle_start=tracker.toggle_start)
