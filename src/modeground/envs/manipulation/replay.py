@@ -201,12 +201,12 @@ def replay(sim: ManipulationSim, path: Path, perturbation: Perturbation, config:
 
     It ends ``settle_steps`` after the path's end, or as soon as the success check has held
     ``config.success_hold`` steps in a row, as robosuite's demonstration collection ends an
-    episode (its ``task_completion_hold_count``). A replay that has done the task early (a
-    nut let go over its peg) would otherwise follow the rest of the path with the task
-    done, and those steps, in the final mode by L_final, gave that mode the dynamics of a
-    hand moving about a placed object: on Square the dynamics loss then preferred a last
-    mode that begins at the release (docs/manipulation-measurements.md, "Replays end when
-    the task is done")."""
+    episode (its ``task_completion_hold_count``). Otherwise a successful replay goes on
+    with the task done: to the path's end and its settling (on Square 19 steps in the
+    median, up to 188 where the task was done early), steps that a success's feasible
+    mode sequence keeps in the final mode. On Square their dynamics (the hand moving on,
+    or still, over a placed nut) made the dynamics loss prefer a last mode of their own
+    (docs/manipulation-measurements.md, "Replays end when the task is done")."""
     sim.reset_to(path.start_state)
     tracker = PathTracker(path, perturbation, config)
     recorder = EpisodeRecorder(sim)
