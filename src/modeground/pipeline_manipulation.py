@@ -39,7 +39,8 @@ from modeground.robomimic import write_trajectories
 
 def manipulation_train_config(push_releases: int = 0) -> TrainConfig:
     """The training defaults for manipulation (docs/manipulation-measurements.md): the dynamics loss
-    (lambda_d 10) places the reach/contact boundary that no success label constrains;
+    (lambda_d 15; 10 before replays ended at success, "Replays end when the task is done")
+    places the reach/contact boundary that no success label constrains;
     the outcome loss places the modes where letting go succeeds, at weight 3 where the
     run trains on push releases (``push_releases`` per demonstration), whose outcomes must
     outweigh the dynamics term's pull on the placing boundary, else 1; the initial-mode
@@ -50,7 +51,7 @@ def manipulation_train_config(push_releases: int = 0) -> TrainConfig:
     "Restarts"; a third restart kept a shifted grounding on Can 1: "Push releases on by default for Square")."""
     return TrainConfig(epochs=200, race_epochs=30, anneal_epochs=30, batch_size=50, failures_keep_final=False,
                        prior_on_states=True, race_by="loss", restarts=2,
-                       weights=LossWeights(success=300.0, failure=1.0, init_final=1.0, dynamics=10.0,
+                       weights=LossWeights(success=300.0, failure=1.0, init_final=1.0, dynamics=15.0,
                                            initial_mode_prior=0.3, outcome=3.0 if push_releases else 1.0))
 
 
