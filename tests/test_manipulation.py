@@ -293,6 +293,12 @@ def test_replays_are_reproducible_whatever_ran_before(lift):
     np.testing.assert_array_equal(first.states, again.states)
 
 
+# Lift's success check holds while the cube is held up, so a replay that ends at success ends
+# before a release late in the hold; the probe stages are tested on replays that run to the
+# path's end (the ending is tested above)
+RUN_TO_THE_END = ReplayConfig(success_hold=None)
+
+
 def test_a_probe_round_replays_releases_at_the_classifier_boundaries(lift, tmp_path, monkeypatch):
     from modeground import pipeline_manipulation as pipeline
     from modeground.envs.manipulation.dataset import true_modes
@@ -312,7 +318,7 @@ def test_a_probe_round_replays_releases_at_the_classifier_boundaries(lift, tmp_p
         return AppendixModes(), {}
 
     monkeypatch.setattr(pipeline, "fit_grounding", fit)
-    config = pipeline.ManipulationRunConfig(task="lift", demos=2, replays=0, workers=1,
+    config = pipeline.ManipulationRunConfig(task="lift", demos=2, replays=0, workers=1, replay=RUN_TO_THE_END,
                                             probes=ProbeConfig(rounds=1, per_boundary=2))
     spec = pipeline.plan_manipulation(sim.task, LLMConfig()).spec
     log = pipeline.StageLog(tmp_path / "stages.json")
@@ -332,7 +338,7 @@ def test_push_release_stage_replays_releases_at_the_end_of_the_hold(lift, tmp_pa
     from modeground import pipeline_manipulation as pipeline
 
     sim, demos = lift
-    config = pipeline.ManipulationRunConfig(task="lift", demos=2, replays=0, workers=1,
+    config = pipeline.ManipulationRunConfig(task="lift", demos=2, replays=0, workers=1, replay=RUN_TO_THE_END,
                                             probes=ProbeConfig(push_releases=2))
     log = pipeline.StageLog(tmp_path / "stages.json")
     pushes = pipeline._push_releases(sim, demos, config, tmp_path, log, None)
