@@ -86,11 +86,11 @@ def _accuracy(row: dict, method: str) -> str:
 
 
 def throughput(args) -> None:
-    from modeground.envs.manipulation.generate import generate_replays
-    from modeground.envs.manipulation.replay import ReplayConfig
-    from modeground.envs.manipulation.scripted import scripted_demo
-    from modeground.envs.manipulation.sim import ManipulationSim
-    from modeground.envs.manipulation.tasks import get_task
+    from modeground.domains.robosuite.generate import generate_replays
+    from modeground.domains.robosuite.replay import ReplayConfig
+    from modeground.domains.robosuite.scripted import scripted_demo
+    from modeground.domains.robosuite.sim import ManipulationSim
+    from modeground.domains.robosuite.tasks import get_task
 
     sim = ManipulationSim(get_task(args.task))
     demos = [scripted_demo(sim, seed) for seed in range(4)]
@@ -118,8 +118,8 @@ def throughput(args) -> None:
 def step(args) -> None:
     import torch
 
-    from modeground.envs.manipulation.dataset import load_episodes, to_trajectory_set
-    from modeground.envs.manipulation.tasks import get_task
+    from modeground.domains.robosuite.dataset import load_episodes, to_trajectory_set
+    from modeground.domains.robosuite.tasks import get_task
     from modeground.grounding.train import Trainer
     from modeground.pipeline_manipulation import manipulation_train_config
     from modeground.spec import TaskSpec
@@ -152,10 +152,10 @@ def step(args) -> None:
 def retrain(args) -> None:
     import numpy as np
 
-    from modeground.envs.manipulation.dataset import load_episodes, to_trajectory_set, true_modes
-    from modeground.envs.manipulation.sim import ManipulationSim
-    from modeground.envs.manipulation.tasks import get_task
-    from modeground.evaluate import mode_accuracy
+    from modeground.domains.robosuite.dataset import load_episodes, to_trajectory_set, true_modes
+    from modeground.domains.robosuite.sim import ManipulationSim
+    from modeground.domains.robosuite.tasks import get_task
+    from modeground.metrics import mode_accuracy
     from modeground.pipeline import fit_grounding
     from modeground.pipeline_manipulation import manipulation_train_config, push_release_file
     from modeground.spec import TaskSpec

@@ -25,10 +25,10 @@ import time
 from pathlib import Path
 
 
-from modeground.envs.polygon_demos import scripted_demos
-from modeground.envs.polygon_generator import generate_task
+from modeground.domains.nav.demos import scripted_demos
+from modeground.domains.nav.generator import generate_task
 from modeground.io import write_json_atomic
-from modeground.perturb import augment
+from modeground.domains.nav.perturb import augment
 
 REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "glide-official"
 

@@ -3,9 +3,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from modeground.envs.polygon import PolygonTask
-from modeground.envs.polygon_demos import scripted_demos
-from modeground.perturb import augment
+from modeground.domains.nav.task import PolygonTask
+from modeground.domains.nav.demos import scripted_demos
+from modeground.domains.nav.perturb import augment
 
 REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "glide-official"
 

@@ -133,7 +133,7 @@ def test_console_script_runs_as_module():
 
 
 def test_plan_works_offline_for_every_recorded_task(tmp_path):
-    from modeground.envs.polygon_generator import generate_task
+    from modeground.domains.nav.generator import generate_task
     from modeground.llm.recordings import load_recordings
     from modeground.spec import TaskSpec
 
@@ -155,7 +155,7 @@ def test_train_uses_a_planned_spec(tmp_path):
     run("nav", "new", "--modes", 4, "--seed", 3, "--out", task)
     run("nav", "demos", "--task", task, "--n", 4, "--seed", 3, "--out", demos)
     run("augment", "--task", task, "--demos", demos, "--n-success", 50, "--n-fail", 50, "--out", data)
-    from modeground.envs.polygon import PolygonTask
+    from modeground.domains.nav.task import PolygonTask
 
     assert run("plan", PolygonTask.load(task).description(), "--features", "x,y", "--out", spec).exit_code == 0
     model = tmp_path / "model"

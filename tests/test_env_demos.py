@@ -1,9 +1,9 @@
 import numpy as np
 from gymnasium.utils.env_checker import check_env
 
-from modeground.envs.polygon_demos import resample_paths, scripted_demos
-from modeground.envs.polygon_env import PolygonNavEnv
-from modeground.envs.polygon_generator import generate_task
+from modeground.domains.nav.demos import resample_paths, scripted_demos
+from modeground.domains.nav.env import PolygonNavEnv
+from modeground.domains.nav.generator import generate_task
 
 
 def test_env_passes_gymnasium_checker(square_task):

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 import torch
 
-from modeground.evaluate import label_accuracy, mode_miou, mode_overlap, predicted_success, segment_boundaries
+from modeground.domains.nav.evaluation import mode_miou
+from modeground.metrics import label_accuracy, mode_overlap, predicted_success, segment_boundaries
 from modeground.grounding.model import ClassifierConfig, DynamicsModel, ModeClassifier
 from modeground.grounding.losses import LossWeights, initial_mode_prior
 from modeground.grounding.train import (TrainConfig, Trainer, distinct_rows, learning_rate, loss_weights,
@@ -391,9 +392,9 @@ def test_distinct_rows_keeps_one_row_per_state():
 def test_training_is_reproducible():
     """The same seed gives the same weights, bit for bit (the gather of distinct states
     back to their steps must not accumulate its gradient in a thread-dependent order)."""
-    from modeground.envs.polygon_demos import scripted_demos
-    from modeground.envs.polygon_generator import generate_task
-    from modeground.perturb import augment
+    from modeground.domains.nav.demos import scripted_demos
+    from modeground.domains.nav.generator import generate_task
+    from modeground.domains.nav.perturb import augment
 
     task = generate_task(4, 0)
     data, _ = augment(scripted_demos(task, 6, seed=0), task.success, task.bounds, 300, 300, seed=0)
@@ -404,7 +405,7 @@ def test_training_is_reproducible():
 
 
 def test_boundary_points_are_the_cells_beside_another_mode():
-    from modeground.grounding.refine import boundary_points
+    from modeground.domains.nav.probes import boundary_points
 
     predicted = np.zeros((3, 4), int)
     predicted[:, 0] = 1
@@ -413,7 +414,7 @@ def test_boundary_points_are_the_cells_beside_another_mode():
 
 
 def test_boundary_sides_name_each_boundary_cell_and_a_neighbour_of_another_mode():
-    from modeground.grounding.refine import boundary_points, boundary_sides
+    from modeground.domains.nav.probes import boundary_points, boundary_sides
     predicted = np.array([[0, 0, 1], [0, 2, 1], [0, 0, 0]])
     points = np.arange(9.0)[:, None]
     assert boundary_points(predicted, points).ravel().tolist() == [1, 2, 3, 4, 5, 7, 8]

@@ -160,7 +160,7 @@ def test_broken_replies_are_rejected_with_the_offending_part(name):
 
 
 def test_recorded_nav_plans_match_the_nav_spec():
-    from modeground.envs.polygon_generator import generate_task
+    from modeground.domains.nav.generator import generate_task
 
     for recording in (r for r in load_recordings() if r.name.startswith("nav_")):
         spec = parse_reply(recording.reply, recording.features).spec

@@ -9,23 +9,23 @@ import h5py
 import numpy as np
 import pytest
 
-from modeground.envs.manipulation.episode import Episode
-from modeground.envs.manipulation.features import feature_matrix, pose_features, quat_multiply, yaw_quat
-from modeground.envs.manipulation.modes import ground_truth_modes
-from modeground.envs.manipulation.probes import ProbeConfig, plan_push_releases, plan_release_probes
-from modeground.envs.manipulation.replay import release_onset
-from modeground.envs.manipulation.sim import Scene
-from modeground.envs.manipulation.tasks import TASKS
+from modeground.domains.robosuite.episode import Episode
+from modeground.domains.robosuite.features import feature_matrix, pose_features, quat_multiply, yaw_quat
+from modeground.domains.robosuite.modes import ground_truth_modes
+from modeground.domains.robosuite.probes import ProbeConfig, plan_push_releases, plan_release_probes
+from modeground.domains.robosuite.replay import release_onset
+from modeground.domains.robosuite.sim import Scene
+from modeground.domains.robosuite.tasks import TASKS
 from modeground.errors import InputError
 
 robosuite = pytest.importorskip("robosuite", reason="the [robosuite] extra is not installed")
 
-from modeground.envs.manipulation.dataset import episode_to_trajectory, load_episodes, to_trajectory_set  # noqa: E402
-from modeground.envs.manipulation.generate import generate_replays  # noqa: E402
-from modeground.envs.manipulation.replay import Path, Perturbation, ReplayConfig, plan_replays, replay  # noqa: E402
-from modeground.envs.manipulation.scripted import SCRIPTS, run_script, scripted_demo  # noqa: E402
-from modeground.envs.manipulation.sim import ManipulationSim  # noqa: E402
-from modeground.robomimic import Trajectory, read_trajectories, write_trajectories  # noqa: E402
+from modeground.domains.robosuite.dataset import episode_to_trajectory, load_episodes, to_trajectory_set  # noqa: E402
+from modeground.domains.robosuite.generate import generate_replays  # noqa: E402
+from modeground.domains.robosuite.replay import Path, Perturbation, ReplayConfig, plan_replays, replay  # noqa: E402
+from modeground.domains.robosuite.scripted import SCRIPTS, run_script, scripted_demo  # noqa: E402
+from modeground.domains.robosuite.sim import ManipulationSim  # noqa: E402
+from modeground.domains.robosuite.robomimic import Trajectory, read_trajectories, write_trajectories  # noqa: E402
 
 
 def test_pose_features_by_hand():
@@ -139,7 +139,7 @@ def test_push_release_is_planned_beside_the_path_at_its_own_height():
 
 
 def test_release_probes_sit_around_the_mode_changes_made_while_holding():
-    from modeground.envs.manipulation.replay import Path
+    from modeground.domains.robosuite.replay import Path
 
     opened, closed = -1.0, 1.0
     gripper = [opened] * 20 + [closed] * 61 + [opened] * 19  # closed at steps 20..80: held from 30
@@ -301,7 +301,7 @@ RUN_TO_THE_END = ReplayConfig(success_hold=None)
 
 def test_a_probe_round_replays_releases_at_the_classifier_boundaries(lift, tmp_path, monkeypatch):
     from modeground import pipeline_manipulation as pipeline
-    from modeground.envs.manipulation.dataset import true_modes
+    from modeground.domains.robosuite.dataset import true_modes
     from modeground.llm.planner import LLMConfig
 
     sim, demos = lift
@@ -517,7 +517,7 @@ def test_run_robosuite_end_to_end_and_rerun(tmp_path):
 def test_gymnasium_env_passes_the_checker_and_replays_a_demo(lift):
     from gymnasium.utils.env_checker import check_env
 
-    from modeground.envs.manipulation.env import ManipulationEnv
+    from modeground.domains.robosuite.env import ManipulationEnv
 
     _, demos = lift
     env = ManipulationEnv(TASKS["lift"], max_steps=200)

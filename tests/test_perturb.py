@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
 
-from modeground.envs.polygon_demos import scripted_demos
-from modeground.envs.polygon_generator import generate_task
-from modeground.grounding.refine import boundary_points, boundary_sides
-from modeground.perturb import BoundaryProbes, augment, perturb_detour, perturb_impulse, perturb_probe, probe_contexts
+from modeground.domains.nav.demos import scripted_demos
+from modeground.domains.nav.generator import generate_task
+from modeground.domains.nav.probes import boundary_points, boundary_sides
+from modeground.domains.nav.perturb import BoundaryProbes, augment, perturb_detour, perturb_impulse, perturb_probe, probe_contexts
 from modeground.spec import TaskSpec
 
 

@@ -4,7 +4,7 @@ from dataclasses import replace
 import pytest
 
 import modeground.pipeline as pipeline
-from modeground.envs.polygon_generator import generate_task
+from modeground.domains.nav.generator import generate_task
 from modeground.errors import InputError
 from modeground.grounding.refine import RefineConfig
 from modeground.pipeline import NavRunConfig, run_nav

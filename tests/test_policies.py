@@ -6,17 +6,17 @@ import numpy as np
 import pytest
 import torch
 
-from modeground.envs.polygon import PolygonTask
-from modeground.envs.polygon_demos import scripted_demos
-from modeground.envs.polygon_env import PolygonNavEnv
-from modeground.envs.polygon_rollout import EpisodeDraws, NavBatch, PerturbationConfig, clip_actions
+from modeground.domains.nav.task import PolygonTask
+from modeground.domains.nav.demos import scripted_demos
+from modeground.domains.nav.env import PolygonNavEnv
+from modeground.domains.nav.batch import EpisodeDraws, NavBatch, PerturbationConfig, step_space
 from modeground.grounding.train import TrainConfig, train_classifier
 from modeground.policies import bc
-from modeground.policies.evaluate import METHODS, PolicyEvalConfig, make_policy, run_episodes
+from modeground.domains.nav.policies import METHODS, PolicyEvalConfig, make_policy, run_episodes
 from modeground.policies.mode_bc import pseudo_attractors
 from modeground.policies.monitor import track_modes
 from modeground.policies.planner import PlanningPolicy
-from modeground.policies.rollout import rollout
+from modeground.domains.nav.rollout import rollout
 
 
 @pytest.fixture(scope="module")
@@ -64,7 +64,7 @@ def test_perturbations_follow_the_rules(square_task):
     positions, moved_modes = [batch.states.copy()], [batch.modes.copy()]  # moved: before any teleport
     while len(index := batch.running):
         actions = policy.act(index, batch.states[index])
-        moved = np.clip(batch.states[index] + clip_actions(actions), -8, 8)
+        moved = np.clip(batch.states[index] + step_space(square_task).clip(actions), -8, 8)
         step_modes = batch.modes.copy()
         step_modes[index] = square_task.true_modes(moved)
         batch.step(index, actions)
@@ -184,7 +184,7 @@ def test_planner_leaves_a_forbidden_mode_the_shortest_way(square_task):
     mode) steps straight up out of it instead of heading for its tree through the polygon."""
     demos = scripted_demos(square_task, 4, seed=0).states
     policy = PlanningPolicy(TrueModes(square_task), square_task.spec().feasibility_matrix(), demos,
-                            square_task.bounds, [0])
+                            step_space(square_task), [0])
     start = np.array([[3.0, 1.9]], dtype=np.float32)
     policy.reset(np.zeros(1, dtype=np.int64), start)
     assert policy.target[0] == -1  # not joined to the tree from inside the forbidden mode
@@ -200,7 +200,7 @@ def test_planner_joins_trees_smaller_than_its_candidate_count(square_task):
 
     demos = scripted_demos(square_task, 4, seed=0).states
     policy = PlanningPolicy(TrueModes(square_task), square_task.spec().feasibility_matrix(), demos,
-                            square_task.bounds, [0, 1], PlannerConfig(nodes=1))
+                            step_space(square_task), [0, 1], PlannerConfig(nodes=1))
     assert policy.nodes.shape == (2, 1, 2)  # the roots alone
     root = policy.nodes[0, 0]
     policy.nodes = np.stack([[root, root + [0.3, 0.0]], [root, [np.inf, np.inf]]]).astype(np.float32)

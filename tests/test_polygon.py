@@ -3,8 +3,8 @@ import json
 import numpy as np
 import pytest
 
-from modeground.envs.polygon import PolygonTask, sequence_success
-from modeground.envs.polygon_generator import generate_task
+from modeground.domains.nav.task import PolygonTask, sequence_success
+from modeground.domains.nav.generator import generate_task
 from modeground.errors import InputError
 
 from conftest import reference_dir

@@ -50,7 +50,7 @@ def _progress(description: str, total: int):
 
 
 def _load_task(path: Path):
-    from modeground.envs.polygon import PolygonTask
+    from modeground.domains.nav.task import PolygonTask
 
     return PolygonTask.load(path)
 
@@ -60,7 +60,7 @@ def nav_new(modes: int = typer.Option(5, min=2, help="number of modes K (free sp
             seed: int = typer.Option(0, help="random seed"),
             out: Path = typer.Option(..., help="task file to write (JSON)")) -> None:
     """Generate a random chain of connected convex polygons."""
-    from modeground.envs.polygon_generator import generate_task
+    from modeground.domains.nav.generator import generate_task
 
     with _user_errors():
         generate_task(modes, seed).save(out)
@@ -72,7 +72,7 @@ def nav_demos(task: Path = typer.Option(..., help="task file"), n: int = typer.O
               seed: int = typer.Option(0), length: int = typer.Option(100, min=2, help="states per demo (T)"),
               out: Path = typer.Option(..., help="trajectory file to write (.npz)")) -> None:
     """Scripted successful demonstrations."""
-    from modeground.envs.polygon_demos import scripted_demos
+    from modeground.domains.nav.demos import scripted_demos
 
     with _user_errors():
         demos = scripted_demos(_load_task(task), n, seed=seed, length=length)
@@ -87,8 +87,8 @@ def augment(task: Path = typer.Option(..., help="task file"), demos: Path = type
             out: Path = typer.Option(..., help="trajectory file to write (.npz)")) -> None:
     """Perturbed demo replays labelled by the task's success oracle."""
     from modeground.data import TrajectorySet
-    from modeground.perturb import KINDS
-    from modeground.perturb import augment as run_augment
+    from modeground.domains.nav.perturb import KINDS
+    from modeground.domains.nav.perturb import augment as run_augment
 
     with _user_errors():
         if perturbation not in KINDS:
@@ -250,11 +250,11 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
             resume: bool = typer.Option(False, help="continue an interrupted run in --out"),
             out: Path = typer.Option(..., help="run directory")) -> None:
     """The whole 2D loop: task, demos, perturbations, training, evaluation, plots."""
-    from modeground.envs.polygon_generator import generate_task
+    from modeground.domains.nav.generator import generate_task
     from modeground.grounding.refine import RefineConfig
     from modeground.llm.planner import LLMConfig
     from modeground.pipeline import NavRunConfig, nav_train_config
-    from modeground.policies.evaluate import PolicyEvalConfig
+    from modeground.domains.nav.policies import PolicyEvalConfig
     from modeground.pipeline import run_nav as run
 
     with _user_errors():
@@ -295,7 +295,7 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
     ablations, mode accuracy against the appendix rules, plots. Needs the [robosuite] extra."""
     from dataclasses import replace
 
-    from modeground.envs.manipulation.probes import ProbeConfig
+    from modeground.domains.robosuite.probes import ProbeConfig
     from modeground.llm.planner import LLMConfig
     from modeground.pipeline_manipulation import ManipulationRunConfig, run_manipulation
 
@@ -326,7 +326,7 @@ def rollout(task: Path = typer.Option(..., help="nav task file"),
             out: Optional[Path] = typer.Option(None, help="write the results as JSON here too")) -> None:
     """Run a policy for N episodes and report its success rate and its failures."""
     from modeground.data import TrajectorySet
-    from modeground.policies.evaluate import METHODS, PolicyEvalConfig, make_policy, run_episodes, summarise
+    from modeground.domains.nav.policies import METHODS, PolicyEvalConfig, make_policy, run_episodes, summarise
     from modeground.pipeline import load_segmenter
 
     with _user_errors():
@@ -359,7 +359,7 @@ def rollout(task: Path = typer.Option(..., help="nav task file"),
 
 
 def _save_episode_media(nav, classifier, spec, result, episode: int, video, plot, policy: str) -> None:
-    from modeground import plots
+    from modeground.domains.nav import plots
     from modeground.pipeline import plot_rollout_episode
 
     _, _, grid = nav.grid()

@@ -18,21 +18,24 @@ from typing import Callable, Protocol
 import numpy as np
 
 from modeground import __version__
+from modeground import plots as shared_plots
 from modeground.baselines.kmeans import KMeansSegmenter
 from modeground.data import TrajectorySet
-from modeground.envs.polygon import FEATURES, PolygonTask
-from modeground.envs.polygon_demos import scripted_demos
+from modeground.domains.nav.task import FEATURES, PolygonTask
+from modeground.domains.nav.demos import scripted_demos
 from modeground.errors import InputError
-from modeground.evaluate import label_accuracy, mode_miou, mode_overlap
+from modeground.domains.nav.evaluation import mode_miou
+from modeground.metrics import label_accuracy, mode_overlap
 from modeground.grounding.ablations import ABLATIONS, ablate
 from modeground.grounding.model import ModeClassifier
-from modeground.grounding.refine import RefineConfig, boundary_points, boundary_sides, fine_tune
+from modeground.domains.nav.probes import boundary_points, boundary_sides
+from modeground.grounding.refine import RefineConfig, fine_tune
 from modeground.grounding.train import TrainConfig, train_classifier, with_failure_loss
 from modeground.io import json_form, with_defaults, write_json_atomic
 from modeground.llm.planner import LLMConfig, PlanResult, plan_task
-from modeground.perturb import BoundaryProbes, augment
-from modeground.policies.evaluate import PolicyEvalConfig, evaluate_policies
-from modeground.policies.rollout import RolloutResult
+from modeground.domains.nav.perturb import BoundaryProbes, augment
+from modeground.domains.nav.policies import PolicyEvalConfig, evaluate_policies
+from modeground.domains.nav.rollout import RolloutResult
 from modeground.spec import TaskSpec
 
 
@@ -130,7 +133,7 @@ def plan_nav(task: PolygonTask, llm: LLMConfig) -> PlanResult:
 def run_nav(task: PolygonTask, config: NavRunConfig, out: str | Path, resume: bool = False,
             progress: Callable[[str, int, int], None] | None = None) -> dict:
     """The whole 2D loop in ``out``; returns (and writes) ``results.json``'s content."""
-    from modeground import plots
+    from modeground.domains.nav import plots
 
     out = Path(out)
     plan = plan_nav(task, config.llm)
@@ -187,7 +190,7 @@ def run_nav(task: PolygonTask, config: NavRunConfig, out: str | Path, resume: bo
     plots.plot_mode_map(task, maps["GLiDE"][0], out / "mode_map.png", results["mode_overlap"], results["mode_miou"])
     if len(maps) > 1:
         plots.plot_mode_maps(task, maps, out / "ablations.png")
-    plots.plot_method_segmentations(task.true_modes(demos.states), {"GLiDE": demo_modes}, demos.lengths,
+    shared_plots.plot_method_segmentations(task.true_modes(demos.states), {"GLiDE": demo_modes}, demos.lengths,
                                     task.num_modes, out / "segmentation.png", [m.name for m in spec.modes], len(demos))
     write_json_atomic(out / "results.json", results)
     return results
@@ -198,7 +201,7 @@ def _refine(task: PolygonTask, spec: TaskSpec, demos: TrajectorySet, data: Traje
             progress: Callable[[str, int, int], None] | None) -> tuple[ModeClassifier, dict]:
     """``config.refine.rounds`` rounds of probes of the classifier's boundaries on the
     evaluation grid's points (no ground truth: only its own predictions and the spec's
-    feasibility; :func:`modeground.perturb.perturb_probe`), each followed by
+    feasibility; :func:`modeground.domains.nav.perturb.perturb_probe`), each followed by
     fine-tuning on every replay so far; the refined model replaces the saved one, and its
     ``train.json`` gains the rounds.  Each finished round leaves its model and record in
     ``out/rounds/round_N/``; ``resume`` takes those instead of repeating them (a round's
@@ -277,10 +280,10 @@ def _evaluate_policies(task: PolygonTask, model, spec: TaskSpec, demos: Trajecto
                        out: Path, predicted_map: np.ndarray, progress) -> dict:
     """The ``policies`` block; plots of the success rates and of each method's first
     failing perturbed episode (or its first episode, when none failed)."""
-    from modeground import plots
+    from modeground.domains.nav import plots
 
     block, runs = evaluate_policies(task, model, spec, demos.states, config.policy, config.seed, progress=progress)
-    plots.plot_policy_success(block, out / "policies.png")
+    shared_plots.plot_policy_success(block, out / "policies.png")
     for name, run in runs.items():
         failed = [f.episode for f in run.failures if f.episode < len(run.trajectories)]  # recorded ones
         plot_rollout_episode(task, model, spec, run, failed[0] if failed else 0, out / f"episode_{name}.png",
@@ -292,7 +295,7 @@ def plot_rollout_episode(task: PolygonTask, model, spec: TaskSpec, run: RolloutR
                          path: str | Path, predicted_map: np.ndarray, policy: str) -> None:
     """Recorded episode ``episode`` of ``run`` over the classifier's map, titled with its
     failure's explanation (or its success)."""
-    from modeground import plots
+    from modeground.domains.nav import plots
 
     failure = next((f for f in run.failures if f.episode == episode), None)
     states = run.trajectories[episode, : run.lengths[episode]]

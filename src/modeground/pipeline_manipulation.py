@@ -17,24 +17,25 @@ from typing import Callable
 import numpy as np
 
 from modeground import __version__
-from modeground.envs.manipulation.dataset import episode_to_trajectory, load_episodes, to_trajectory_set, true_modes
-from modeground.envs.manipulation.episode import Episode
-from modeground.envs.manipulation.generate import PART_SIZE, replay_plan
-from modeground.envs.manipulation.probes import ProbeConfig, plan_push_releases, plan_release_probes
-from modeground.envs.manipulation.replay import Path as ReplayPath
-from modeground.envs.manipulation.replay import ReplayConfig, plan_replays
-from modeground.envs.manipulation.scripted import scripted_demo
-from modeground.envs.manipulation.sim import ManipulationSim
-from modeground.envs.manipulation.tasks import ManipulationTask, get_task
+from modeground import plots as shared_plots
+from modeground.domains.robosuite.dataset import episode_to_trajectory, load_episodes, to_trajectory_set, true_modes
+from modeground.domains.robosuite.episode import Episode
+from modeground.domains.robosuite.generate import PART_SIZE, replay_plan
+from modeground.domains.robosuite.probes import ProbeConfig, plan_push_releases, plan_release_probes
+from modeground.domains.robosuite.replay import Path as ReplayPath
+from modeground.domains.robosuite.replay import ReplayConfig, plan_replays
+from modeground.domains.robosuite.scripted import scripted_demo
+from modeground.domains.robosuite.sim import ManipulationSim
+from modeground.domains.robosuite.tasks import ManipulationTask, get_task
 from modeground.errors import InputError
-from modeground.evaluate import mode_accuracy
+from modeground.metrics import mode_accuracy
 from modeground.grounding.ablations import MANIPULATION_ABLATIONS, ablate
 from modeground.grounding.losses import LossWeights
 from modeground.grounding.train import TrainConfig
 from modeground.io import json_form, read_json, write_json_atomic
 from modeground.llm.planner import LLMConfig, plan_task
 from modeground.pipeline import _peak_memory_mb, fit_grounding
-from modeground.robomimic import write_trajectories
+from modeground.domains.robosuite.robomimic import write_trajectories
 
 
 def manipulation_train_config(push_releases: int = 0) -> TrainConfig:
@@ -250,7 +251,7 @@ def run_manipulation(config: ManipulationRunConfig, out: str | Path,
                      progress: Callable[..., None] | None = None) -> dict:
     """The whole loop in ``out``; returns (and writes) ``results.json``'s content.
     ``progress(stage, done, total[, note])`` reports replays and training epochs."""
-    from modeground import plots
+    from modeground.domains.nav import plots
 
     out = Path(out)
     task = get_task(config.task)
@@ -290,7 +291,7 @@ def run_manipulation(config: ManipulationRunConfig, out: str | Path,
     predictions = _grounding_table(spec, to_trajectory_set(task, demos + replays + probes), demo_set, truth, config,
                                    out, results, progress)
     results["peak_memory_mb"] = _peak_memory_mb()
-    plots.plot_method_segmentations(truth, predictions, demo_set.lengths, task.num_modes,
+    shared_plots.plot_method_segmentations(truth, predictions, demo_set.lengths, task.num_modes,
                                     out / "segmentation.png", [m.name for m in spec.modes])
     write_json_atomic(out / "results.json", results)
     return results

@@ -1,9 +1,9 @@
-"""Boundary-targeted counterfactuals (beyond the paper): after training, further rounds of
-probes of the classifier's own mode boundaries, labelled by the oracle, each followed by
-fine-tuning on all replays.  Uniform detours seldom test the places where a grounding is
+"""Fine-tuning after further rounds of labelled replays (beyond the paper): a domain's
+probes of the classifier's own mode boundaries, each round followed by fine-tuning on
+all replays.  Uniform detours seldom test the places where a grounding is
 wrong; a probe jumps to a boundary point from a mode whose round trip the spec allows
 for one side of it and not the other, so its label says which side the point is on
-(``modeground.perturb.perturb_probe``; docs/nav-measurements.md, "Measured")."""
+(the 2D task's ``perturb_probe``; docs/nav-measurements.md, "Measured")."""
 
 from __future__ import annotations
 
@@ -27,30 +27,6 @@ class RefineConfig:
     epochs: int = 20
     lr: float = 3e-3
     batch_size: int = 200
-
-
-def _other_mode(predicted: np.ndarray) -> np.ndarray:
-    """``predicted: (R, C) int`` -> ``(R, C) int``: the mode of a 4-neighbour of another mode
-    (the first of above, below, left, right), or -1 where every neighbour agrees."""
-    padded = np.pad(predicted, 1, constant_values=-1)  # -1: no neighbour beyond the grid
-    other = np.full(predicted.shape, -1)
-    for neighbour in (padded[:-2, 1:-1], padded[2:, 1:-1], padded[1:-1, :-2], padded[1:-1, 2:]):
-        other = np.where((other < 0) & (neighbour >= 0) & (neighbour != predicted), neighbour, other)
-    return other
-
-
-def boundary_points(predicted: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """``predicted: (R, C) int`` modes on a grid, ``points: (R*C, D)`` its states in the same
-    (row-major) order -> ``(P, D)``: the states with a 4-neighbour of another mode."""
-    return points[(_other_mode(predicted) >= 0).ravel()]
-
-
-def boundary_sides(predicted: np.ndarray) -> np.ndarray:
-    """``predicted: (R, C) int`` -> ``(P, 2) int``: for each cell of :func:`boundary_points`,
-    in the same order, its mode and that of a 4-neighbour of another mode."""
-    other = _other_mode(predicted)
-    edge = other >= 0
-    return np.stack([predicted[edge], other[edge]], axis=1)
 
 
 def fine_tune(model: ModeClassifier, data: TrajectorySet, feasibility: np.ndarray, base: TrainConfig,

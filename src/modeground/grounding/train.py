@@ -41,7 +41,7 @@ from safetensors.torch import load_file, save_file
 
 from modeground.data import TrajectorySet
 from modeground.errors import InputError
-from modeground.evaluate import predicted_success
+from modeground.metrics import predicted_success
 from modeground.grounding.losses import (LossWeights, dynamics_steps, initial_mode_prior, outcome_loss, outcome_rates,
                                          total_loss)
 from modeground.grounding.model import ClassifierConfig, DynamicsModel, ModeClassifier

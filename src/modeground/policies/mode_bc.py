@@ -20,11 +20,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from modeground.envs.polygon_rollout import MAX_STEP, clip_actions
 from modeground.policies.bc import BCConfig, demo_pairs, fit_regressors
 from modeground.policies.clearance import ClearanceMaps
 from modeground.policies.guard import forward_steps, guard_steps
 from modeground.policies.monitor import track_modes
+from modeground.policies.space import StepSpace
 
 
 def pseudo_attractors(demos: np.ndarray, modes: np.ndarray, num_modes: int) -> np.ndarray:
@@ -64,11 +64,11 @@ class ModeBCPolicy:
 
     name = "glide_bc"
 
-    def __init__(self, classifier, feasibility: np.ndarray, demos: np.ndarray, bounds: np.ndarray, seeds: list[int],
+    def __init__(self, classifier, feasibility: np.ndarray, demos: np.ndarray, space: StepSpace, seeds: list[int],
                  config: BCConfig = BCConfig(), mode_config: ModeBCConfig = ModeBCConfig()):
-        self.classifier, self.config, self.feasibility = classifier, mode_config, feasibility
+        self.classifier, self.config, self.feasibility, self.space = classifier, mode_config, feasibility, space
         self.allowed = forward_steps(feasibility)
-        self.clearance = ClearanceMaps(classifier, bounds, self.allowed) if mode_config.guard else None
+        self.clearance = ClearanceMaps(classifier, space.bounds, self.allowed) if mode_config.guard else None
         self.num_modes = classifier.config.num_modes
         demo_modes = classifier.predict(demos)
         x, y = demo_pairs(demos)
@@ -92,18 +92,18 @@ class ModeBCPolicy:
     def act(self, index: np.ndarray, states: np.ndarray) -> np.ndarray:
         predicted = self.classifier.predict(states)
         if self.config.track:
-            pushed = np.linalg.norm(states - self.expected[index], axis=-1) > 2 * MAX_STEP
+            pushed = np.linalg.norm(states - self.expected[index], axis=-1) > 2 * self.space.max_step
             modes = track_modes(self.modes[index], predicted, pushed, self.feasibility)
         else:
             modes = predicted
         self.modes[index] = modes
-        actions = clip_actions(self.model.predict(states, self.members[index] * self.num_modes + modes))
+        actions = self.space.clip(self.model.predict(states, self.members[index] * self.num_modes + modes))
         distance = np.zeros(len(states))
         for k in np.unique(modes):
             rows = modes == k
             distance[rows] = self.trees[k].query(states[rows])[0]
         far = distance > self.config.threshold
-        pull = MAX_STEP * unit_toward(states[far], self.attractors[modes[far]])
+        pull = self.space.max_step * unit_toward(states[far], self.attractors[modes[far]])
         actions[far] = (1 - self.config.weight) * actions[far] + self.config.weight * pull
         if self.config.guard:
             actions, self.turns[index] = guard_steps(self.classifier, states, actions, modes, predicted, self.allowed,

@@ -24,11 +24,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from modeground.envs.polygon_rollout import MAX_STEP
 from modeground.policies.clearance import ClearanceMaps
 from modeground.policies.mode_bc import pseudo_attractors, unit_toward
 from modeground.policies.guard import forward_steps, guard_steps
 from modeground.policies.monitor import track_modes
+from modeground.policies.space import StepSpace
 
 
 @dataclass(frozen=True)
@@ -109,9 +109,9 @@ class PlanningPolicy:
 
     name = "glide_planning"
 
-    def __init__(self, classifier, feasibility: np.ndarray, demos: np.ndarray, bounds: np.ndarray,
+    def __init__(self, classifier, feasibility: np.ndarray, demos: np.ndarray, space: StepSpace,
                  seeds: list[int], config: PlannerConfig = PlannerConfig()):
-        self.classifier, self.config = classifier, config
+        self.classifier, self.config, self.space = classifier, config, space
         k = len(feasibility)
         self.feasibility = feasibility
         self.step_ok = forward_steps(feasibility)
@@ -119,9 +119,9 @@ class PlanningPolicy:
         self.attractors = pseudo_attractors(demos, demo_modes, k).astype(np.float32)
         self.centroids = np.stack([demos[demo_modes == m].mean(0) if (demo_modes == m).any() else self.attractors[m]
                                    for m in range(k)]).astype(np.float32)
-        self.clearance = ClearanceMaps(classifier, bounds, self.step_ok, config.resolution)
+        self.clearance = ClearanceMaps(classifier, space.bounds, self.step_ok, config.resolution)
         self.region = FreeSpaceRegion(self.clearance, self.attractors[0], config)
-        grown = [grow_tree(self.region, bounds, config, seed) for seed in seeds]
+        grown = [grow_tree(self.region, space.bounds, config, seed) for seed in seeds]
         size = max(len(nodes) for nodes, _ in grown)
         self.nodes = np.stack([np.pad(n, ((0, size - len(n)), (0, 0)), constant_values=np.inf) for n, _ in grown])
         self.parents = np.stack([np.pad(p, (0, size - len(p)), constant_values=-1) for _, p in grown])
@@ -157,7 +157,7 @@ class PlanningPolicy:
 
     def act(self, index: np.ndarray, states: np.ndarray) -> np.ndarray:
         previous = self.modes[index]
-        jumped = np.linalg.norm(states - self.expected[index], axis=-1) > 2 * MAX_STEP  # an external push
+        jumped = np.linalg.norm(states - self.expected[index], axis=-1) > 2 * self.space.max_step  # an external push
         predicted = self.classifier.predict(states)
         modes = track_modes(previous, predicted, jumped, self.feasibility)
         thrown_back = (modes == 0) & ((previous != 0) | jumped)
@@ -179,7 +179,7 @@ class PlanningPolicy:
             self._join(index[lost], states[lost])
             lost = self.target[index] < 0
         actions = np.zeros_like(states)
-        actions[lost] = MAX_STEP * self.region.escape(states[lost])
+        actions[lost] = self.space.max_step * self.region.escape(states[lost])
         actions[~lost] = self._along_tree(index[~lost], states[~lost])
         return actions
 
@@ -188,11 +188,11 @@ class PlanningPolicy:
         goal = self.nodes[trees, target]
         delta = goal - states
         dist = np.linalg.norm(delta, axis=-1)
-        reached = dist <= MAX_STEP
+        reached = dist <= self.space.max_step
         parent = self.parents[trees, target]
         at_root = reached & (parent < 0)
         self.target[index[reached & ~at_root]] = parent[reached & ~at_root]
-        actions = np.where(reached[:, None], delta, MAX_STEP * delta / np.maximum(dist[:, None], 1e-9))
+        actions = np.where(reached[:, None], delta, self.space.max_step * delta / np.maximum(dist[:, None], 1e-9))
         if at_root.any():  # the root is the entry into mode 1: keep heading into it
             ones = np.ones(int(at_root.sum()), dtype=np.int64)
             actions[at_root] = self._potential_field(states[at_root], ones, ones)
@@ -203,10 +203,10 @@ class PlanningPolicy:
         demo states), turned until it lands in a mode allowed next, or stays in the
         predicted one."""
         goals = self.attractors[modes]
-        near = np.linalg.norm(goals - states, axis=-1) < 3 * MAX_STEP
+        near = np.linalg.norm(goals - states, axis=-1) < 3 * self.space.max_step
         onward = np.minimum(modes + 1, len(self.centroids) - 1)
         goals[near] = self.centroids[onward[near]]
-        steps = MAX_STEP * unit_toward(states, goals)
+        steps = self.space.max_step * unit_toward(states, goals)
         return guard_steps(self.classifier, states, steps, modes, predicted, self.step_ok, np.zeros(len(states)),
                            turn_degrees=self.config.turn_degrees)[0]
 

@@ -14,12 +14,12 @@ from typing import Callable
 
 import numpy as np
 
-from modeground.envs.polygon import PolygonTask
-from modeground.envs.polygon_rollout import EpisodeDraws, PerturbationConfig
+from modeground.domains.nav.task import PolygonTask
+from modeground.domains.nav.batch import EpisodeDraws, PerturbationConfig, step_space
 from modeground.policies.bc import BCConfig, BCPolicy
 from modeground.policies.mode_bc import ModeBCConfig, ModeBCPolicy
 from modeground.policies.planner import PlannerConfig, PlanningPolicy
-from modeground.policies.rollout import Policy, RolloutResult, rollout
+from modeground.domains.nav.rollout import Policy, RolloutResult, rollout
 from modeground.spec import TaskSpec
 
 METHODS = ("bc", "glide_bc", "glide_planning")
@@ -43,9 +43,9 @@ def make_policy(name: str, classifier, spec: TaskSpec, demos: np.ndarray, task: 
     if name == "bc":
         return BCPolicy(demos, seeds, config.bc)
     if name == "glide_bc":
-        return ModeBCPolicy(classifier, spec.feasibility_matrix(), demos, task.bounds, seeds, config.bc, config.mode_bc)
+        return ModeBCPolicy(classifier, spec.feasibility_matrix(), demos, step_space(task), seeds, config.bc, config.mode_bc)
     if name == "glide_planning":
-        return PlanningPolicy(classifier, spec.feasibility_matrix(), demos, task.bounds, seeds, config.planner)
+        return PlanningPolicy(classifier, spec.feasibility_matrix(), demos, step_space(task), seeds, config.planner)
     raise ValueError(f"unknown policy {name!r}; expected one of {', '.join(METHODS)}")
 
 

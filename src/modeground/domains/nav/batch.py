@@ -3,7 +3,7 @@
 Every episode draws its randomness from its own stream, ``default_rng([seed, episode])``:
 the start point, and for the perturbations the number of eligible steps before each
 teleport (geometric with ``probability``) and the free-space points it lands on. So one
-episode plays out the same alone (:class:`~modeground.envs.polygon_env.PolygonNavEnv`) as
+episode plays out the same alone (:class:`~modeground.domains.nav.env.PolygonNavEnv`) as
 inside a batch of a thousand (:class:`NavBatch`), and all methods face the same episodes.
 
 The perturbation rule (the authors' environment): with ``probability`` per step, once the
@@ -17,7 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from modeground.envs.polygon import FreeSpaceSampler, PolygonTask, allowed_transitions
+from modeground.policies.space import StepSpace
+from modeground.domains.nav.task import FreeSpaceSampler, PolygonTask, allowed_transitions
 
 MAX_STEP = 0.1
 START_MARGIN = 0.1
@@ -90,10 +91,9 @@ class Perturber:
         return fire, targets
 
 
-def clip_actions(actions: np.ndarray) -> np.ndarray:
-    """``(..., 2)`` scaled down to norm at most :data:`MAX_STEP`."""
-    norm = np.linalg.norm(actions, axis=-1, keepdims=True)
-    return actions * np.minimum(1.0, MAX_STEP / np.maximum(norm, 1e-12))
+def step_space(task: PolygonTask) -> StepSpace:
+    """The policies' view of the task: states in its bounds, steps of at most :data:`MAX_STEP`."""
+    return StepSpace(task.bounds, MAX_STEP)
 
 
 class NavBatch:
@@ -105,7 +105,7 @@ class NavBatch:
 
     def __init__(self, task: PolygonTask, draws: EpisodeDraws, perturb: bool = False, max_steps: int = 1500,
                  perturbation: PerturbationConfig = PerturbationConfig()):
-        self.task, self.max_steps = task, max_steps
+        self.task, self.max_steps, self.space = task, max_steps, step_space(task)
         self.allowed = allowed_transitions(task.num_modes)
         self.perturber = Perturber(draws, perturbation, perturb)
         self.states = draws.starts.astype(np.float32).copy()
@@ -122,7 +122,7 @@ class NavBatch:
     def step(self, index: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """Moves episodes ``index`` by ``actions: (M, 2)``; returns their new states ``(M, 2)``."""
         low, high = self.task.bounds[:, 0], self.task.bounds[:, 1]
-        new = np.clip(self.states[index] + clip_actions(actions), low, high).astype(np.float32)
+        new = np.clip(self.states[index] + self.space.clip(actions), low, high).astype(np.float32)
         modes = self.task.true_modes(new)
         old = self.modes[index]
         self.steps[index] += 1

@@ -19,15 +19,15 @@ from typing import Callable, Iterator
 
 import numpy as np
 
-from modeground.envs.manipulation.dataset import episode_to_trajectory, trajectory_to_episode
-from modeground.envs.manipulation.episode import Episode
-from modeground.envs.manipulation.replay import Path as ReplayPath
-from modeground.envs.manipulation.replay import Perturbation, ReplayConfig, plan_replays, replay
-from modeground.envs.manipulation.sim import ManipulationSim
-from modeground.envs.manipulation.tasks import ManipulationTask, get_task
+from modeground.domains.robosuite.dataset import episode_to_trajectory, trajectory_to_episode
+from modeground.domains.robosuite.episode import Episode
+from modeground.domains.robosuite.replay import Path as ReplayPath
+from modeground.domains.robosuite.replay import Perturbation, ReplayConfig, plan_replays, replay
+from modeground.domains.robosuite.sim import ManipulationSim
+from modeground.domains.robosuite.tasks import ManipulationTask, get_task
 from modeground.errors import InputError
 from modeground.io import json_form, read_json, write_json_atomic
-from modeground.robomimic import read_trajectories, write_trajectories
+from modeground.domains.robosuite.robomimic import read_trajectories, write_trajectories
 
 PART_SIZE = 16  # replays per part file
 _worker_sim: ManipulationSim | None = None

@@ -29,9 +29,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from modeground.envs.manipulation.control import pose_action, quat_to_matrix
-from modeground.envs.manipulation.episode import Episode, EpisodeRecorder
-from modeground.envs.manipulation.sim import ManipulationSim
+from modeground.domains.robosuite.control import pose_action, quat_to_matrix
+from modeground.domains.robosuite.episode import Episode, EpisodeRecorder
+from modeground.domains.robosuite.sim import ManipulationSim
 
 KINDS = ("none", "detour", "impulse", "gripper", "detour+gripper", "push+release", "stop")
 GRIPPER_TRAVEL_STEPS = 10  # the command moves the fingers 0.2 per step: fully open to closed

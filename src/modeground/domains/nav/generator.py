@@ -11,7 +11,7 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
-from modeground.envs.polygon import PolygonTask
+from modeground.domains.nav.task import PolygonTask
 
 BOUNDS = np.array([[-8.0, 8.0], [-8.0, 8.0]])
 

@@ -13,7 +13,7 @@ import shapely
 from shapely.geometry import LineString
 
 from modeground.data import TrajectorySet
-from modeground.envs.polygon import PolygonTask
+from modeground.domains.nav.task import PolygonTask
 
 
 def scripted_demos(task: PolygonTask, n: int, seed: int, length: int = 100, max_tries: int = 200) -> TrajectorySet:

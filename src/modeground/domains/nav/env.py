@@ -5,8 +5,8 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from modeground.envs.polygon import PolygonTask
-from modeground.envs.polygon_rollout import MAX_STEP, START_MARGIN, EpisodeDraws, NavBatch, PerturbationConfig
+from modeground.domains.nav.task import PolygonTask
+from modeground.domains.nav.batch import MAX_STEP, START_MARGIN, EpisodeDraws, NavBatch, PerturbationConfig
 
 
 class PolygonNavEnv(gym.Env):
@@ -15,9 +15,9 @@ class PolygonNavEnv(gym.Env):
     Terminated on an invalid mode transition (reward 0) or on reaching the goal polygon
     (reward 1); truncated after ``max_steps``.  ``info["mode"]`` is the true mode.
     ``reset(options={"draws": one_episode, "perturb": True})`` plays an episode of
-    :class:`~modeground.envs.polygon_rollout.EpisodeDraws` (its start and its external
+    :class:`~modeground.domains.nav.batch.EpisodeDraws` (its start and its external
     perturbations, ``info["teleported"]``); every step is a one-episode
-    :class:`~modeground.envs.polygon_rollout.NavBatch` step, so it plays out exactly as in
+    :class:`~modeground.domains.nav.batch.NavBatch` step, so it plays out exactly as in
     the batched rollout.
     """
 

@@ -12,17 +12,6 @@ def mode_overlap(predicted: np.ndarray, true: np.ndarray) -> float:
     return float((predicted == true).mean())
 
 
-def mode_miou(predicted: np.ndarray, true: np.ndarray, num_modes: int) -> float:
-    """Mean intersection-over-union over the polygon modes 1..K-1 (free space excluded,
-    since predicting it everywhere already scores a high overlap)."""
-    ious = []
-    for k in range(1, num_modes):
-        p, t = predicted == k, true == k
-        union = (p | t).sum()
-        ious.append((p & t).sum() / union if union else 1.0)
-    return float(np.mean(ious))
-
-
 def predicted_success(modes: np.ndarray, feasibility: np.ndarray, lengths: np.ndarray | None = None) -> np.ndarray:
     """``modes: (N, T) int`` -> ``(N,) bool``: starts in mode 0, ends in mode K-1 and uses
     only transitions that ``feasibility: (K, K)`` marks 0."""

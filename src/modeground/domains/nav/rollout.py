@@ -7,8 +7,8 @@ from typing import Protocol
 
 import numpy as np
 
-from modeground.envs.polygon import PolygonTask
-from modeground.envs.polygon_rollout import EpisodeDraws, NavBatch, PerturbationConfig
+from modeground.domains.nav.task import PolygonTask
+from modeground.domains.nav.batch import EpisodeDraws, NavBatch, PerturbationConfig
 from modeground.policies.monitor import Failure
 
 

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from modeground.envs.manipulation.features import feature_matrix, pose_features
-from modeground.envs.manipulation.tasks import ManipulationTask
+from modeground.domains.robosuite.features import feature_matrix, pose_features
+from modeground.domains.robosuite.tasks import ManipulationTask
 from modeground.errors import InputError
 
 CONTROL_FREQ = 20

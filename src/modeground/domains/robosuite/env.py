@@ -5,8 +5,8 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from modeground.envs.manipulation.sim import ManipulationSim
-from modeground.envs.manipulation.tasks import ManipulationTask
+from modeground.domains.robosuite.sim import ManipulationSim
+from modeground.domains.robosuite.tasks import ManipulationTask
 
 
 class ManipulationEnv(gym.Env):

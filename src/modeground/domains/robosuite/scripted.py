@@ -13,9 +13,9 @@ from typing import Callable
 
 import numpy as np
 
-from modeground.envs.manipulation.control import CLOSED, OPEN, pose_action, quat_to_matrix, rotation_vector, top_down
-from modeground.envs.manipulation.episode import Episode, EpisodeRecorder
-from modeground.envs.manipulation.sim import ManipulationSim
+from modeground.domains.robosuite.control import CLOSED, OPEN, pose_action, quat_to_matrix, rotation_vector, top_down
+from modeground.domains.robosuite.episode import Episode, EpisodeRecorder
+from modeground.domains.robosuite.sim import ManipulationSim
 
 GRIPPER_STEPS = 12  # the gripper command moves 0.2 per step: about 10 steps to open or close
 # A move has arrived when it is within tolerance, or when it stops getting closer: the OSC

@@ -6,8 +6,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from modeground.envs.manipulation.modes import ground_truth_modes
-from modeground.envs.manipulation.sim import ManipulationSim
+from modeground.domains.robosuite.modes import ground_truth_modes
+from modeground.domains.robosuite.sim import ManipulationSim
 
 
 @dataclass

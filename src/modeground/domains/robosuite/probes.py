@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from modeground.envs.manipulation.replay import GRIPPER_TRAVEL_STEPS, Path, Perturbation, ReplayConfig, draw_push_release
+from modeground.domains.robosuite.replay import GRIPPER_TRAVEL_STEPS, Path, Perturbation, ReplayConfig, draw_push_release
 
 
 @dataclass(frozen=True)

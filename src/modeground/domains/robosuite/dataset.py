@@ -7,12 +7,12 @@ from pathlib import Path
 import numpy as np
 
 from modeground.data import TrajectorySet
-from modeground.envs.manipulation.episode import Episode
-from modeground.envs.manipulation.features import sign_quaternions
-from modeground.envs.manipulation.replay import release_onset
-from modeground.envs.manipulation.tasks import ManipulationTask
+from modeground.domains.robosuite.episode import Episode
+from modeground.domains.robosuite.features import sign_quaternions
+from modeground.domains.robosuite.replay import release_onset
+from modeground.domains.robosuite.tasks import ManipulationTask
 from modeground.errors import InputError
-from modeground.robomimic import Trajectory, read_trajectories
+from modeground.domains.robosuite.robomimic import Trajectory, read_trajectories
 
 
 def episode_to_trajectory(task: ManipulationTask, episode: Episode, model_file: str = "") -> Trajectory:

@@ -1,0 +1,1 @@
+"""The domains modeground ships; each folder implements :class:`modeground.domain.Domain`."""

@@ -1,0 +1,1 @@
+"""2D polygon navigation: a point robot moves through a chain of convex polygons."""
