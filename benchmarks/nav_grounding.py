@@ -28,7 +28,7 @@ from pathlib import Path
 from modeground.domains.nav.demos import scripted_demos
 from modeground.domains.nav.generator import generate_task
 from modeground.io import write_json_atomic
-from modeground.domains.nav.perturb import augment
+from modeground.domains.nav.domain import augment
 
 REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "glide-official"
 
@@ -90,7 +90,7 @@ def augment_speed(args) -> None:
             times = []
             for repeat in range(5):
                 started = time.perf_counter()
-                _, report = augment(demos, task.success, task.bounds, 500, 500, seed=repeat, kind=kind)
+                _, report = augment(task, demos, 500, 500, seed=repeat, kind=kind)
                 times.append(time.perf_counter() - started)
             print(f"{modes} modes {kind}: median {statistics.median(times):.3f} s per 1000 "
                   f"(raw success {report.raw_success_fraction:.2f})")
@@ -106,7 +106,7 @@ def train_speed(args) -> None:
     from modeground.grounding.train import TrainConfig, Trainer
 
     task = generate_task(5, 0)
-    data, _ = augment(scripted_demos(task, 6, seed=0), task.success, task.bounds, 500, 500, seed=0)
+    data, _ = augment(task, scripted_demos(task, 6, seed=0), 500, 500, seed=0)
     states = torch.from_numpy(data.states)
     for heads in (8, 1):
         trainer = Trainer(data, task.spec().feasibility_matrix(), TrainConfig(hypotheses=heads))

@@ -5,7 +5,7 @@ import pytest
 
 from modeground.domains.nav.task import PolygonTask
 from modeground.domains.nav.demos import scripted_demos
-from modeground.domains.nav.perturb import augment
+from modeground.domains.nav.domain import augment
 
 REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "glide-official"
 
@@ -30,5 +30,5 @@ def small_problem():
     polygons = [[[-1, -3], [3, -3], [3, 1], [-1, 1]], [[3, -3], [7, -3], [7, 1], [3, 1]]]
     task = PolygonTask(np.array([[-8, 8], [-8, 8]]), [np.array(p, float) for p in polygons])
     demos = scripted_demos(task, 4, seed=0)
-    data, _ = augment(demos, task.success, task.bounds, 150, 150, seed=0)
+    data, _ = augment(task, demos, 150, 150, seed=0)
     return task, demos, data

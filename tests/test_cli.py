@@ -67,7 +67,7 @@ def test_train_failure_loss_option(tmp_path):
 def test_run_nav_writes_results_and_plots(tmp_path):
     out = tmp_path / "run"
     result = run("run", "nav", "--modes", 3, "--seed", 2, "--n-success", 300, "--n-fail", 300, "--epochs", 6,
-                 "--hypotheses", 2, "--refine-rounds", 1, "--ablations",
+                 "--hypotheses", 2, "--refine-rounds", 1, "--ablations", "all",
                  "--policies", "--episodes", 10, "--policy-seeds", 2, "--out", out)
     assert result.exit_code == 0, result.output
     results = json.loads((out / "results.json").read_text())
@@ -88,7 +88,7 @@ def test_run_nav_writes_results_and_plots(tmp_path):
         assert (out / plot).stat().st_size > 1000
     config = json.loads((out / "config.json").read_text())
     assert config["seed"] == 2 and config["llm"]["backend"] == "recorded"
-    assert config["n_success"] == config["n_fail"] == 300
+    assert config["domain"] == "nav" and config["replays"]["successes"] == config["replays"]["failures"] == 300
     assert "<plan>" in (out / "plan_reply.txt").read_text()
     assert json.loads((out / "spec.json").read_text())["modes"][1]["name"] == "move_inside_polygon_1"
 
@@ -97,6 +97,20 @@ def _bad_task(tmp_path):
     path = tmp_path / "bad_task.json"
     path.write_text(json.dumps({"kind": "polygon-nav", "bounds": [[-8, 8], [-8, 8]],
                                 "polygons": [[[0, 0], [2, 0], [1, 1], [2, 2], [0, 2]]]}))
+    return path
+
+
+def _states_of_width(tmp_path, width: int):
+    path = tmp_path / f"width_{width}.npz"
+    np.savez(path, states=np.zeros((4, 10, width), np.float32), success=np.array([True, False, True, False]))
+    return path
+
+
+def _model_of_width(tmp_path, width: int):
+    from modeground.grounding.model import ClassifierConfig, ModeClassifier
+
+    path = tmp_path / f"model_{width}"
+    ModeClassifier(ClassifierConfig(input_dim=width, num_modes=3)).save(path)
     return path
 
 
@@ -116,6 +130,9 @@ def test_bad_inputs_exit_2_and_write_nothing(tmp_path):
         ("run", "nav", "--task", _bad_task(tmp_path)),
         ("run", "nav", "--modes", 1),
         ("run", "robosuite", "--task", "lift", "--replays", 0),
+        ("run", "nav", "--modes", 3, "--ablations", "no_such_ablation"),
+        ("run", "nav", "--modes", 3, "--demos-file", one_class),
+        ("train", "--task", good_task, "--data", _states_of_width(tmp_path, 1)),
         ("nav", "demos", "--task", good_task, "--n", 0),
     ]
     for n, case in enumerate(cases):
@@ -124,6 +141,19 @@ def test_bad_inputs_exit_2_and_write_nothing(tmp_path):
         assert result.exit_code == 2, (case, result.output)
         assert "Traceback" not in result.output
         assert not out.exists()
+
+
+def test_states_and_models_of_another_width_are_refused_naming_them(tmp_path):
+    task = tmp_path / "task.json"
+    run("nav", "new", "--modes", 3, "--seed", 0, "--out", task)
+    narrow = _states_of_width(tmp_path, 1)
+    result = run("train", "--task", task, "--data", narrow, "--epochs", 1, "--out", tmp_path / "m")
+    assert result.exit_code == 2 and "Traceback" not in result.output
+    assert f"{narrow}: field 'states' has shape (4, 10, 1)" in " ".join(result.output.split())
+    model = _model_of_width(tmp_path, 1)
+    result = run("evaluate", "--task", task, "--model", model)
+    assert result.exit_code == 2 and "Traceback" not in result.output
+    assert f"{model}: the model reads states of 1 columns" in " ".join(result.output.split())
 
 
 def test_console_script_runs_as_module():

@@ -394,10 +394,10 @@ def test_training_is_reproducible():
     back to their steps must not accumulate its gradient in a thread-dependent order)."""
     from modeground.domains.nav.demos import scripted_demos
     from modeground.domains.nav.generator import generate_task
-    from modeground.domains.nav.perturb import augment
+    from modeground.domains.nav.domain import augment
 
     task = generate_task(4, 0)
-    data, _ = augment(scripted_demos(task, 6, seed=0), task.success, task.bounds, 300, 300, seed=0)
+    data, _ = augment(task, scripted_demos(task, 6, seed=0), 300, 300, seed=0)
     config = TrainConfig(hypotheses=4, race_epochs=3, epochs=6)
     weights = [torch.cat([w.flatten() for w in Trainer(data, task.spec().feasibility_matrix(), config).run().weights])
                for _ in range(2)]

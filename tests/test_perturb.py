@@ -4,7 +4,8 @@ import pytest
 from modeground.domains.nav.demos import scripted_demos
 from modeground.domains.nav.generator import generate_task
 from modeground.domains.nav.probes import boundary_points, boundary_sides
-from modeground.domains.nav.perturb import BoundaryProbes, augment, perturb_detour, perturb_impulse, perturb_probe, probe_contexts
+from modeground.domains.nav.domain import augment
+from modeground.domains.nav.perturb import BoundaryProbes, perturb_detour, perturb_impulse, perturb_probe, probe_contexts
 from modeground.spec import TaskSpec
 
 
@@ -17,12 +18,12 @@ def setting():
 @pytest.mark.parametrize("kind", ["detour", "impulse", "mixed"])
 def test_augment_counts_and_labels(setting, kind):
     task, demos = setting
-    data, report = augment(demos, task.success, task.bounds, 120, 80, seed=3, kind=kind)
+    data, report = augment(task, demos, 120, 80, seed=3, kind=kind)
     assert data.states.shape == (200, 100, 2)
     assert data.success.sum() == 120
     assert (task.success(data.states) == data.success).all()
     assert 0 < report.raw_success_fraction < 1
-    again, _ = augment(demos, task.success, task.bounds, 120, 80, seed=3, kind=kind)
+    again, _ = augment(task, demos, 120, 80, seed=3, kind=kind)
     assert np.array_equal(again.states, data.states)
 
 
@@ -45,21 +46,14 @@ def test_detour_passes_through_z():
 
 def test_unknown_kind_rejected(setting):
     task, demos = setting
-    with pytest.raises(ValueError, match="unknown perturbation"):
-        augment(demos, task.success, task.bounds, 1, 1, seed=0, kind="teleport")
+    with pytest.raises(ValueError, match="'teleport'; expected one of detour, impulse, mixed"):
+        augment(task, demos, 1, 1, seed=0, kind="teleport")
 
 
 def test_one_class_request_rejected(setting):
     task, demos = setting
-    with pytest.raises(ValueError, match="at least 1"):
-        augment(demos, task.success, task.bounds, 10, 0, seed=0)
-
-
-def test_probes_take_the_place_of_detours_only(setting):
-    task, demos = setting
-    probes = BoundaryProbes(np.zeros((1, 2)), np.array([[0, 1]]), np.zeros((5, 100), int), np.zeros((4, 4)))
-    with pytest.raises(ValueError, match="place of detours"):
-        augment(demos, task.success, task.bounds, 1, 1, seed=0, kind="impulse", probes=probes)
+    with pytest.raises(ValueError, match="expected at least one of each"):
+        augment(task, demos, 10, 0, seed=0)
 
 
 def test_probe_contexts_on_a_chain_with_reversals():

@@ -11,7 +11,14 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from modeground.config import RunConfig
+from modeground.domains.nav.domain import NavDomain, NavSettings
+from modeground.domains.robosuite.domain import RobosuiteDomain
 from modeground.errors import InputError, LLMError
+
+# the defaults the options show, from the config dataclasses (the one place they are written)
+LOOP_RUN, NAV_RUN, NAV_SETTINGS = RunConfig(), NavDomain.run_config(), NavSettings()
+ROBOSUITE_RUN = RobosuiteDomain.run_config("lift")
 
 app = typer.Typer(help="GLiDE: ground language plans in demonstrations through counterfactual perturbations.",
                   no_args_is_help=True, add_completion=False)
@@ -87,15 +94,12 @@ def augment(task: Path = typer.Option(..., help="task file"), demos: Path = type
             out: Path = typer.Option(..., help="trajectory file to write (.npz)")) -> None:
     """Perturbed demo replays labelled by the task's success oracle."""
     from modeground.data import TrajectorySet
-    from modeground.domains.nav.perturb import KINDS
-    from modeground.domains.nav.perturb import augment as run_augment
+    from modeground.domains.nav.domain import augment as run_augment
 
     with _user_errors():
-        if perturbation not in KINDS:
-            raise InputError(f"option '--perturbation' is {perturbation!r}; expected one of {', '.join(KINDS)}")
         nav = _load_task(task)
         demo_set = TrajectorySet.load(demos)
-        data, report = run_augment(demo_set, nav.success, nav.bounds, n_success, n_fail, seed, perturbation)
+        data, report = run_augment(nav, demo_set, n_success, n_fail, seed, perturbation)
         data.save(out)
     print(json.dumps({"out": str(out), "n_success": n_success, "n_fail": n_fail,
                       "raw_success_fraction": round(report.raw_success_fraction, 4), "generated": report.generated}))
@@ -132,8 +136,10 @@ def train(task: Optional[Path] = typer.Option(None, help="nav task file; the spe
           data: Path = typer.Option(..., help="labelled trajectories (.npz)"),
           spec: Optional[Path] = typer.Option(None, help="task spec file; overrides the one implied by --task"),
           ablation: Optional[str] = typer.Option(None, help="no_counterfactual | wrong_feasibility | no_prediction_losses | kmeans"),
-          seed: int = typer.Option(0), epochs: Optional[int] = typer.Option(None, min=1, help="training epochs (default 300)"),
-          hypotheses: Optional[int] = typer.Option(None, min=1, help="hypotheses raced at the start (default 8)"),
+          seed: int = typer.Option(0),
+          epochs: Optional[int] = typer.Option(None, min=1, help=f"training epochs (default {LOOP_RUN.train.epochs})"),
+          hypotheses: Optional[int] = typer.Option(None, min=1, help="hypotheses raced at the start "
+                                                   f"(default {LOOP_RUN.train.hypotheses})"),
           restarts: Optional[int] = typer.Option(None, min=1, help=_RESTARTS_HELP),
           failure_loss: str = typer.Option("paper", help=_FAILURE_LOSS_HELP),
           resume: bool = typer.Option(False, help="continue an interrupted run in --out"),
@@ -141,7 +147,7 @@ def train(task: Optional[Path] = typer.Option(None, help="nav task file; the spe
     """Train the grounding classifier."""
     from modeground.data import TrajectorySet
     from modeground.grounding.ablations import check_ablation
-    from modeground.pipeline import fit_grounding
+    from modeground.grounding.fit import fit_grounding
     from modeground.spec import TaskSpec
 
     with _user_errors():
@@ -153,6 +159,8 @@ def train(task: Optional[Path] = typer.Option(None, help="nav task file; the spe
         else:
             raise InputError("give '--task' (a nav task file) or '--spec' (a task spec file)")
         trajectories = TrajectorySet.load(data, require_both_labels=ablation != "no_counterfactual")
+        if spec is None:
+            _check_nav_states(trajectories, data)
         config = _train_config(seed, epochs, hypotheses, failure_loss=failure_loss, restarts=restarts)
         with _progress("training", config.total_epochs) as update:
             _, summary = fit_grounding(task_spec, trajectories, config, out, ablation=ablation, resume=resume,
@@ -167,14 +175,37 @@ def evaluate(task: Path = typer.Option(..., help="nav task file (ground truth)")
              data: Optional[Path] = typer.Option(None, help="held-out labelled trajectories for label accuracy")) -> None:
     """Mode overlap, mIoU and label accuracy as JSON."""
     from modeground.data import TrajectorySet
-    from modeground.pipeline import evaluate_grounding, load_segmenter
+    from modeground.domains.nav.domain import NavGroundTruth
+    from modeground.metrics import label_accuracy
 
     with _user_errors():
         nav = _load_task(task)
-        segmenter, spec = load_segmenter(model)
-        trajectories = TrajectorySet.load(data) if data else None
-        result = evaluate_grounding(nav, segmenter, spec or nav.spec(), trajectories)
+        segmenter, spec = _load_nav_model(model)
+        result = NavGroundTruth(nav).metrics(segmenter.predict)
+        if data:
+            trajectories = _check_nav_states(TrajectorySet.load(data), data)
+            result["label_accuracy"] = label_accuracy(segmenter.predict(trajectories.states), trajectories.success,
+                                                      (spec or nav.spec()).feasibility_matrix(), trajectories.lengths)
     print(json.dumps({k: round(v, 4) for k, v in result.items()}))
+
+
+def _check_nav_states(trajectories, path: Path):
+    """``trajectories``, if their states are the 2D task's (x, y) positions."""
+    if trajectories.states.shape[2] != 2:
+        raise InputError(f"field 'states' has shape {trajectories.states.shape}; a 2D task's states are (N, T, 2) "
+                         "positions (x, y)", str(path))
+    return trajectories
+
+
+def _load_nav_model(directory: Path):
+    """A saved segmenter and its spec, if it reads the 2D task's two columns."""
+    from modeground.grounding.fit import input_width, load_segmenter
+
+    segmenter, spec = load_segmenter(directory)
+    if input_width(segmenter) != 2:
+        raise InputError(f"the model reads states of {input_width(segmenter)} columns; a 2D task's states have 2 "
+                         "(x, y): it was trained on other data", str(directory))
+    return segmenter, spec
 
 
 _BACKEND_HELP = "recorded | openai (any OpenAI-compatible endpoint) | anthropic"
@@ -229,87 +260,191 @@ def _print_plan(result, backend) -> None:
         stdout.print(f"note: {note}", highlight=False)
 
 
-@run_app.command("nav")
-def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
-            modes: Optional[int] = typer.Option(None, min=2, help="generate a task with this many modes instead"),
-            seed: int = typer.Option(0), ablations: bool = typer.Option(False, help="also run ablations and baselines"),
-            policies: bool = typer.Option(False, help="also evaluate BC, GLiDE+BC and GLiDE+Planning (Table 1)"),
-            episodes: int = typer.Option(1000, min=1, help="episodes per policy, setting and training seed"),
-            policy_seeds: int = typer.Option(10, min=1, help="training seeds of the policies"),
-            n_success: int = typer.Option(2000, min=1, help="successful training replays"),
-            n_fail: int = typer.Option(2000, min=1, help="failing training replays"),
-            epochs: Optional[int] = typer.Option(None, min=1), hypotheses: Optional[int] = typer.Option(None, min=1),
-            restarts: Optional[int] = typer.Option(None, min=1, help=_RESTARTS_HELP),
-            failure_loss: str = typer.Option("log", help=_FAILURE_LOSS_HELP),
-            refine_rounds: int = typer.Option(2, min=0, help="rounds of probes of the learned boundaries, "
-                                                             "each followed by fine-tuning (beyond the paper; "
-                                                             "0: the paper's single round)"),
-            backend: str = typer.Option("recorded", help="who writes the plan: " + _BACKEND_HELP),
-            model: Optional[str] = typer.Option(None, help=_MODEL_HELP),
-            base_url: Optional[str] = typer.Option(None, help=_BASE_URL_HELP),
-            resume: bool = typer.Option(False, help="continue an interrupted run in --out"),
-            out: Path = typer.Option(..., help="run directory")) -> None:
-    """The whole 2D loop: task, demos, perturbations, training, evaluation, plots."""
-    from modeground.domains.nav.generator import generate_task
-    from modeground.grounding.refine import RefineConfig
-    from modeground.llm.planner import LLMConfig
-    from modeground.pipeline import NavRunConfig, nav_train_config
-    from modeground.domains.nav.policies import PolicyEvalConfig
-    from modeground.pipeline import run_nav as run
+_ABLATIONS_HELP = "methods trained beside GLiDE: all, none, or names comma separated"
 
-    with _user_errors():
-        if (task is None) == (modes is None):
-            raise InputError("give exactly one of '--task' and '--modes'")
-        nav = _load_task(task) if task else generate_task(modes, seed)
-        config = NavRunConfig(modes=nav.num_modes, seed=seed, ablations=ablations, n_success=n_success, n_fail=n_fail,
-                              train=_train_config(seed, epochs, hypotheses, nav_train_config(), failure_loss, restarts),
-                              llm=LLMConfig(backend=backend, model=model, base_url=base_url),
-                              policies=policies, policy=PolicyEvalConfig(episodes=episodes, seeds=policy_seeds),
-                              refine=RefineConfig(rounds=refine_rounds))
-        with _progress("", config.train.total_epochs) as update:
-            results = run(nav, config, out, resume=resume, progress=update)
-    summary = {k: results[k] for k in ("mode_overlap", "mode_miou", "label_accuracy", "train_seconds")}
-    summary.update({f"{k}_overlap": v["mode_overlap"] for k, v in results.get("ablations", {}).items()})
+
+def _ablations(value: Optional[str], domain) -> tuple[str, ...]:
+    """``--ablations``: None keeps ``default``; 'all' is the domain's list."""
+    from modeground.grounding.ablations import check_ablation
+
+    if value in ("all", "none"):
+        return tuple(domain.ablations) if value == "all" else ()
+    names = tuple(n.strip() for n in value.split(",") if n.strip())
+    for name in names:
+        try:
+            check_ablation(name)
+        except InputError:
+            raise InputError(f"option '--ablations' names {name!r}; expected all, none, or names among "
+                             f"{', '.join(domain.ablations)}") from None
+    return names
+
+
+def _finish_run_config(config, domain, seed: int, *, ablations: Optional[str], epochs, hypotheses, restarts,
+                       failure_loss=None, backend: str, model, base_url, demos_file, spec, workers=None, demos=None):
+    """The domain's defaults (``config``) with the options a user gave."""
+    from dataclasses import replace
+
+    from modeground.llm.planner import LLMConfig
+
+    changes = {"train": _train_config(seed, epochs, hypotheses, config.train, failure_loss, restarts),
+               "llm": LLMConfig(backend=backend, model=model, base_url=base_url),
+               "demos_file": str(demos_file) if demos_file else None, "spec_file": str(spec) if spec else None}
+    if ablations is not None:
+        changes["ablations"] = _ablations(ablations, domain)
+    if workers is not None:
+        changes["workers"] = workers
+    if demos is not None:
+        changes["demos"] = demos
+    return replace(config, **changes)
+
+
+def _print_run(results: dict, out: Path, keys: tuple[str, ...], ablation_key: str, suffix: str) -> None:
+    summary = {k: results[k] for k in keys if results.get(k) is not None}
+    summary.update({f"{k}{suffix}": v[ablation_key] for k, v in results.get("ablations", {}).items()})
     for name, block in results.get("policies", {}).items():
         summary.update({f"{name}_success": block["success"], f"{name}_success_perturbed": block["success_perturbed"]})
     print(json.dumps({k: round(v, 4) for k, v in summary.items()} | {"out": str(out)}))
 
 
+_DEMOS_FILE_HELP = "demonstrations from a file instead of scripted ones"
+_SPEC_HELP = "a task spec file to use instead of asking the LLM"
+
+
+@run_app.command("nav")
+def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
+            modes: Optional[int] = typer.Option(None, min=2, help="generate a task with this many modes instead"),
+            seed: int = typer.Option(0),
+            ablations: Optional[str] = typer.Option(None, help=_ABLATIONS_HELP + " (default none; all: the paper's "
+                                                    "ablations and the k-means baseline)"),
+            policies: bool = typer.Option(False, help="also evaluate BC, GLiDE+BC and GLiDE+Planning (Table 1)"),
+            episodes: Optional[int] = typer.Option(None, min=1, help="episodes per policy, setting and training seed "
+                                                   f"(default {NAV_SETTINGS.policy.episodes})"),
+            policy_seeds: Optional[int] = typer.Option(None, min=1, help="training seeds of the policies "
+                                                       f"(default {NAV_SETTINGS.policy.seeds})"),
+            demos: Optional[int] = typer.Option(None, min=1, help="scripted demonstrations "
+                                                f"(default {NAV_RUN.demos})"),
+            demos_file: Optional[Path] = typer.Option(None, help=_DEMOS_FILE_HELP + " (a trajectory .npz)"),
+            n_success: Optional[int] = typer.Option(None, min=1, help="successful training replays "
+                                                    f"(default {NAV_RUN.replays.successes})"),
+            n_fail: Optional[int] = typer.Option(None, min=1, help="failing training replays "
+                                                 f"(default {NAV_RUN.replays.failures})"),
+            epochs: Optional[int] = typer.Option(None, min=1), hypotheses: Optional[int] = typer.Option(None, min=1),
+            restarts: Optional[int] = typer.Option(None, min=1, help=_RESTARTS_HELP),
+            failure_loss: str = typer.Option("log", help=_FAILURE_LOSS_HELP),
+            refine_rounds: Optional[int] = typer.Option(None, min=0, help="rounds of probes of the learned boundaries, "
+                                                        "each followed by fine-tuning (beyond the paper; 0: the "
+                                                        f"paper's single round; default "
+                                                        f"{NAV_RUN.probes.rounds})"),
+            spec: Optional[Path] = typer.Option(None, help=_SPEC_HELP),
+            backend: str = typer.Option("recorded", help="who writes the plan: " + _BACKEND_HELP),
+            model: Optional[str] = typer.Option(None, help=_MODEL_HELP),
+            base_url: Optional[str] = typer.Option(None, help=_BASE_URL_HELP),
+            out: Path = typer.Option(..., help="run directory (a rerun with the same settings continues it)")) -> None:
+    """The whole 2D loop: task, demos, perturbations, training, evaluation, plots."""
+    from dataclasses import replace
+
+    from modeground.config import ReplayBudget
+    from modeground.domains.nav.generator import generate_task
+    from modeground.run import run
+
+    with _user_errors():
+        if (task is None) == (modes is None):
+            raise InputError("give exactly one of '--task' and '--modes'")
+        nav = _load_task(task) if task else generate_task(modes, seed)
+        defaults, settings = NavDomain.run_config(seed), NavSettings()
+        policy = replace(settings.policy, episodes=episodes or settings.policy.episodes,
+                         seeds=policy_seeds or settings.policy.seeds)
+        domain = NavDomain(nav, replace(settings, policies=policies, policy=policy))
+        budget = ReplayBudget(successes=n_success or defaults.replays.successes,
+                              failures=n_fail or defaults.replays.failures)
+        rounds = defaults.probes.rounds if refine_rounds is None else refine_rounds
+        config = replace(defaults, replays=budget, probes=replace(defaults.probes, rounds=rounds, budget=budget))
+        config = _finish_run_config(config, domain, seed, ablations=ablations, epochs=epochs, hypotheses=hypotheses,
+                                    restarts=restarts, failure_loss=failure_loss, backend=backend, model=model,
+                                    base_url=base_url, demos_file=demos_file, spec=spec, demos=demos)
+        with _progress("", config.train.total_epochs) as update:
+            results = run(domain, config, out, progress=update)
+    _print_run(results, out, ("mode_overlap", "mode_miou", "label_accuracy", "train_seconds"), "mode_overlap",
+               "_overlap")
+
+
 @run_app.command("robosuite")
 def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), seed: int = typer.Option(0),
-                  demos: int = typer.Option(10, min=1, help="scripted demonstrations"),
-                  replays: int = typer.Option(200, min=1, help="perturbed replays, labelled by the simulator"),
-                  workers: int = typer.Option(2, min=1, help="simulator processes for the replays"),
+                  demos: Optional[int] = typer.Option(None, min=1, help="scripted demonstrations (default "
+                                                      f"{ROBOSUITE_RUN.demos})"),
+                  demos_file: Optional[Path] = typer.Option(None, help=_DEMOS_FILE_HELP + " (robomimic low-dim "
+                                                            "HDF5; robomimic's own files are read too)"),
+                  replays: Optional[int] = typer.Option(None, min=1, help="perturbed replays, labelled by the "
+                                                        f"simulator (default {ROBOSUITE_RUN.replays.count})"),
+                  workers: Optional[int] = typer.Option(None, min=1, help="simulator processes for the replays "
+                                                        f"(default {ROBOSUITE_RUN.workers})"),
                   push_releases: Optional[int] = typer.Option(None, min=0, help="push+release replays per "
                                                               "demonstration, begun in the last 30 steps of its "
                                                               "hold (default: the task's, 8 for square, else 0)"),
                   probe_rounds: int = typer.Option(0, min=0, help="rounds of release probes at a trained "
                                                    "classifier's mode boundaries before the final training"),
+                  ablations: Optional[str] = typer.Option(None, help=_ABLATIONS_HELP + " (default all)"),
                   epochs: Optional[int] = typer.Option(None, min=1), hypotheses: Optional[int] = typer.Option(None, min=1),
                   restarts: Optional[int] = typer.Option(None, min=1, help=_RESTARTS_HELP),
+                  spec: Optional[Path] = typer.Option(None, help=_SPEC_HELP),
                   backend: str = typer.Option("recorded", help="who writes the plan: " + _BACKEND_HELP),
                   model: Optional[str] = typer.Option(None, help=_MODEL_HELP),
                   base_url: Optional[str] = typer.Option(None, help=_BASE_URL_HELP),
-                  out: Path = typer.Option(..., help="run directory (a rerun continues what is there)")) -> None:
+                  out: Path = typer.Option(..., help="run directory (a rerun with the same settings continues it)")) -> None:
     """Manipulation grounding (Table 2): demos, replays in MuJoCo, training with the dynamics loss,
     ablations, mode accuracy against the appendix rules, plots. Needs the [robosuite] extra."""
     from dataclasses import replace
 
-    from modeground.domains.robosuite.probes import ProbeConfig
-    from modeground.llm.planner import LLMConfig
-    from modeground.pipeline_manipulation import ManipulationRunConfig, run_manipulation
+    from modeground.domains.robosuite.domain import RobosuiteSettings
+    from modeground.run import run
 
     with _user_errors():
-        config = ManipulationRunConfig.for_task(task, seed, push_releases, demos=demos, replays=replays, workers=workers,
-                                                probes=ProbeConfig(rounds=probe_rounds),
-                                                llm=LLMConfig(backend=backend, model=model, base_url=base_url))
-        config = replace(config, train=_train_config(seed, epochs, hypotheses, config.train, restarts=restarts))
+        domain = RobosuiteDomain(RobosuiteSettings.for_task(task, push_releases))
+        config = RobosuiteDomain.run_config(task, seed, push_releases)
+        config = replace(config, replays=replace(config.replays, count=replays or config.replays.count),
+                         probes=replace(config.probes, rounds=probe_rounds))
+        config = _finish_run_config(config, domain, seed, ablations=ablations, epochs=epochs, hypotheses=hypotheses,
+                                    restarts=restarts, backend=backend, model=model, base_url=base_url,
+                                    demos_file=demos_file, spec=spec, workers=workers, demos=demos)
         with _progress("", config.train.total_epochs) as update:
-            results = run_manipulation(config, out, progress=update)
-    summary = {"mode_accuracy": results["mode_accuracy"],
-               **{f"{k}_accuracy": v["mode_accuracy"] for k, v in results["ablations"].items()},
-               "replay_success_fraction": results["replay_success_fraction"]}
-    print(json.dumps({k: round(v, 4) for k, v in summary.items()} | {"out": str(out)}))
+            results = run(domain, config, out, progress=update)
+    _print_run(results, out, ("mode_accuracy", "replay_success_fraction"), "mode_accuracy", "_accuracy")
+
+
+@run_app.command("domain")
+def run_domain(name: str = typer.Argument(..., help="a registered domain, or an import path package.module:Domain "
+                                          "(a Domain subclass, or a function returning a domain)"),
+               seed: int = typer.Option(0),
+               demos: Optional[int] = typer.Option(None, min=1, help=f"demonstrations (default {LOOP_RUN.demos})"),
+               demos_file: Optional[Path] = typer.Option(None, help=_DEMOS_FILE_HELP),
+               replays: Optional[int] = typer.Option(None, min=1, help="perturbed replays "
+                                                     f"(default {LOOP_RUN.replays.count})"),
+               workers: Optional[int] = typer.Option(None, min=1, help="replay processes "
+                                                     f"(default {LOOP_RUN.workers})"),
+               ablations: Optional[str] = typer.Option(None, help=_ABLATIONS_HELP + " (default none)"),
+               epochs: Optional[int] = typer.Option(None, min=1), hypotheses: Optional[int] = typer.Option(None, min=1),
+               restarts: Optional[int] = typer.Option(None, min=1, help=_RESTARTS_HELP),
+               spec: Optional[Path] = typer.Option(None, help=_SPEC_HELP),
+               backend: str = typer.Option("recorded", help="who writes the plan: " + _BACKEND_HELP),
+               model: Optional[str] = typer.Option(None, help=_MODEL_HELP),
+               base_url: Optional[str] = typer.Option(None, help=_BASE_URL_HELP),
+               out: Path = typer.Option(..., help="run directory (a rerun with the same settings continues it)")) -> None:
+    """Any domain through the one run loop, with the loop's defaults and the domain's training settings."""
+    from dataclasses import replace
+
+    from modeground import domains
+    from modeground.run import run
+
+    with _user_errors():
+        domain = domains.get(name)()
+        config = RunConfig(seed=seed, train=replace(domain.train_config(), seed=seed))
+        config = replace(config, replays=replace(config.replays, count=replays or config.replays.count))
+        config = _finish_run_config(config, domain, seed, ablations=ablations, epochs=epochs, hypotheses=hypotheses,
+                                    restarts=restarts, backend=backend, model=model, base_url=base_url,
+                                    demos_file=demos_file, spec=spec, workers=workers, demos=demos)
+        with _progress("", config.train.total_epochs) as update:
+            results = run(domain, config, out, progress=update)
+    _print_run(results, out, ("mode_accuracy", "label_accuracy"), "mode_accuracy", "_accuracy")
 
 
 @app.command()
@@ -327,8 +462,6 @@ def rollout(task: Path = typer.Option(..., help="nav task file"),
     """Run a policy for N episodes and report its success rate and its failures."""
     from modeground.data import TrajectorySet
     from modeground.domains.nav.policies import METHODS, PolicyEvalConfig, make_policy, run_episodes, summarise
-    from modeground.pipeline import load_segmenter
-
     with _user_errors():
         if policy not in METHODS:
             raise InputError(f"option '--policy' is {policy!r}; expected one of {', '.join(METHODS)}")
@@ -337,7 +470,7 @@ def rollout(task: Path = typer.Option(..., help="nav task file"),
         if video is not None and video.suffix not in (".gif", ".mp4"):
             raise InputError(f"option '--video' is {str(video)!r}; expected a .gif or .mp4 file")
         nav = _load_task(task)
-        classifier, spec = load_segmenter(model)
+        classifier, spec = _load_nav_model(model)
         spec = spec or nav.spec()
         demo_path = demos or model.parent / "demos.npz"
         if not demo_path.is_file():
@@ -360,7 +493,7 @@ def rollout(task: Path = typer.Option(..., help="nav task file"),
 
 def _save_episode_media(nav, classifier, spec, result, episode: int, video, plot, policy: str) -> None:
     from modeground.domains.nav import plots
-    from modeground.pipeline import plot_rollout_episode
+    from modeground.domains.nav.policies import plot_rollout_episode
 
     _, _, grid = nav.grid()
     predicted_map = classifier.predict(grid)

@@ -55,13 +55,15 @@ def _check_features(features) -> list[str]:
     return features
 
 
-def plan_task(task: str, features, backend: Backend, cache: ReplyCache | None = None, repairs: int = 2) -> PlanResult:
-    """Asks ``backend`` for the plan of ``task`` given the available ``features``; a reply
-    that does not parse goes back with the error up to ``repairs`` times (live backends)."""
+def plan_task(task: str, features, backend: Backend, cache: ReplyCache | None = None, repairs: int = 2,
+              descriptions: dict[str, str] | None = None) -> PlanResult:
+    """Asks ``backend`` for the plan of ``task`` given the available ``features`` (with
+    ``descriptions`` of some, where given); a reply that does not parse goes back with the
+    error up to ``repairs`` times (live backends)."""
     features = _check_features(features)
     if not task.strip():
         raise InputError("the task description is empty")
-    messages = plan_messages(task, features)
+    messages = plan_messages(task, features, descriptions)
     replies: list[str] = []
     for _ in range(1 + (repairs if backend.live else 0)):
         reply, source = _complete(backend, cache, messages)

@@ -13,9 +13,13 @@ def _template(name: str) -> Template:
     return Template(resources.files("modeground.llm").joinpath("prompts", name).read_text())
 
 
-def plan_messages(task: str, features: list[str] | tuple[str, ...]) -> list[Message]:
-    """The system prompt and the user prompt for ``task`` with ``features`` available."""
-    user = _template("user.md").substitute(task=task.strip(), features=repr(list(features)))
+def plan_messages(task: str, features: list[str] | tuple[str, ...],
+                  descriptions: dict[str, str] | None = None) -> list[Message]:
+    """The system prompt and the user prompt for ``task`` with ``features`` available; a
+    feature with a description gets a comment line after the list saying what it is."""
+    listed = repr(list(features)) + "".join(f"\n# {name}: {text}" for name, text in (descriptions or {}).items()
+                                            if name in features)
+    user = _template("user.md").substitute(task=task.strip(), features=listed)
     return [{"role": "system", "content": _template("system.md").template},
             {"role": "user", "content": user}]
 

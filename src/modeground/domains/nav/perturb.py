@@ -11,13 +11,9 @@ Two end-effector perturbations, both vectorised over replays:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Literal
 
 import numpy as np
 
-from modeground.data import TrajectorySet
-
-Kind = Literal["detour", "impulse", "mixed"]
 KINDS = ("detour", "impulse", "mixed")
 
 
@@ -111,53 +107,3 @@ def perturb_impulse(demos: np.ndarray, rng: np.random.Generator, n: int, bounds:
     taper = np.sqrt(np.clip(np.sin(np.pi * steps / (t - 1)), 0.0, None))  # 0 at both ends
     weight = (strength * np.exp(-0.5 * ((steps - centre) / width) ** 2) * taper)[..., None]
     return (source + weight * (z - source)).astype(np.float32)
-
-
-PERTURBATIONS: dict[str, Callable] = {"detour": perturb_detour, "impulse": perturb_impulse}
-
-
-@dataclass
-class AugmentReport:
-    raw_success_fraction: float
-    generated: int
-
-
-def augment(demos: TrajectorySet, oracle: Callable[[np.ndarray], np.ndarray], bounds: np.ndarray,
-            n_success: int, n_fail: int, seed: int, kind: Kind = "detour",
-            batch: int = 2000, probes: BoundaryProbes | None = None) -> tuple[TrajectorySet, AugmentReport]:
-    """Perturbs demo replays in batches until ``n_success`` successes and ``n_fail``
-    failures are collected; ``oracle(states: (B, T, D)) -> (B,) bool`` labels them.
-    With ``probes``, the replays are jumps to a grounding's boundaries instead (see
-    :func:`perturb_probe`)."""
-    if kind not in KINDS:
-        raise ValueError(f"unknown perturbation {kind!r}; expected one of {', '.join(KINDS)}")
-    if probes is not None and kind != "detour":
-        raise ValueError(f"boundary probes take the place of detours, not of {kind!r} perturbations")
-    if n_success < 1 or n_fail < 1:
-        raise ValueError(f"n_success and n_fail must be at least 1 (training needs both labels), not {n_success} and {n_fail}")
-    rng = np.random.default_rng(seed)
-    goods, bads, tried, succeeded = [], [], 0, 0
-    n_good = n_bad = 0
-    while n_good < n_success or n_bad < n_fail:
-        if kind == "mixed":
-            half = batch // 2
-            states = np.concatenate([perturb_detour(demos.states, rng, half, bounds),
-                                     perturb_impulse(demos.states, rng, batch - half, bounds)])
-        elif probes is not None:
-            states = perturb_probe(demos.states, rng, batch, bounds, probes)
-        else:
-            states = PERTURBATIONS[kind](demos.states, rng, batch, bounds)
-        labels = oracle(states)
-        tried += len(labels)
-        succeeded += int(labels.sum())
-        goods.append(states[labels][: max(0, n_success - n_good)])
-        bads.append(states[~labels][: max(0, n_fail - n_bad)])
-        n_good += len(goods[-1])
-        n_bad += len(bads[-1])
-        if tried > 200 * (n_success + n_fail) + 10 * batch:
-            raise RuntimeError(f"after {tried} perturbations only {n_good} successes and {n_bad} failures")
-    states = np.concatenate(goods + bads)
-    success = np.concatenate([np.ones(n_good, bool), np.zeros(n_bad, bool)])
-    order = rng.permutation(len(states))
-    data = TrajectorySet(states[order], success[order], feature_names=demos.feature_names)
-    return data, AugmentReport(raw_success_fraction=succeeded / tried, generated=tried)

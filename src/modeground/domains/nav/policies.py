@@ -9,6 +9,7 @@ in what they do.
 from __future__ import annotations
 
 import time
+from pathlib import Path
 from dataclasses import dataclass, field, replace
 from typing import Callable
 
@@ -97,3 +98,34 @@ def evaluate_policies(task: PolygonTask, classifier, spec: TaskSpec, demos: np.n
                        "train_seconds": trained - started, "rollout_seconds": time.perf_counter() - trained}
         perturbed_runs[name] = pushed
     return block, perturbed_runs
+
+
+def evaluate_and_plot_policies(task: PolygonTask, classifier, spec: TaskSpec, demos, config: PolicyEvalConfig,
+                               seed: int, out: Path, progress: Callable[[str], None] | None = None) -> dict:
+    """The ``policies`` block of ``results.json``, with plots of the success rates and of
+    each method's first failing perturbed episode (or its first episode, when none failed)."""
+    from modeground import plots
+
+    block, runs = evaluate_policies(task, classifier, spec, demos.states, config, seed, progress=progress)
+    plots.plot_policy_success(block, out / "policies.png")
+    _, _, grid = task.grid()
+    predicted_map = classifier.predict(grid)
+    for name, run in runs.items():
+        failed = [f.episode for f in run.failures if f.episode < len(run.trajectories)]  # recorded ones
+        plot_rollout_episode(task, classifier, spec, run, failed[0] if failed else 0, out / f"episode_{name}.png",
+                             predicted_map, name)
+    return block
+
+
+def plot_rollout_episode(task: PolygonTask, classifier, spec: TaskSpec, run: RolloutResult, episode: int,
+                         path: str | Path, predicted_map: np.ndarray, policy: str) -> None:
+    """Recorded episode ``episode`` of ``run`` over the classifier's map, titled with its
+    failure's explanation (or its success)."""
+    from modeground.domains.nav import plots
+
+    failure = next((f for f in run.failures if f.episode == episode), None)
+    states = run.trajectories[episode, : run.lengths[episode]]
+    title = failure.text([m.name for m in spec.modes], spec.feasibility_matrix()) if failure \
+        else f"{policy}: episode {episode} reached the goal"
+    step = failure.step if failure and not failure.timeout else None
+    plots.plot_episode(task, states, classifier.predict(states), path, title, step, predicted_map)

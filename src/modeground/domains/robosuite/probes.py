@@ -28,11 +28,10 @@ from modeground.domains.robosuite.replay import GRIPPER_TRAVEL_STEPS, Path, Pert
 @dataclass(frozen=True)
 class ProbeConfig:
     """``push_releases`` per demonstration, begun uniformly in the last ``push_window``
-    steps of its hold (0: none); ``rounds`` of release probes before the final training
-    (0: none), in each ``per_boundary`` releases per mode change of each demonstration,
+    steps of its hold (0: none); in each round of release probes (the run's
+    ``probes.rounds``), ``per_boundary`` releases per mode change of each demonstration,
     begun uniformly within ``half_width`` control steps of it."""
 
-    rounds: int = 0
     per_boundary: int = 3
     half_width: int = 15
     push_releases: int = 0

@@ -54,7 +54,6 @@ class ReplayConfig:
     settle_steps: int = 15          # held at the path's end before the success check
     success_hold: int | None = 10   # the replay ends once the success check has held this many steps; None: never
     extra_steps: int = 200          # a replay stuck behind an obstacle ends this far past the demo's length
-    seed: int = 0
 
 
 @dataclass(frozen=True)
@@ -129,9 +128,9 @@ def draw_push_release(path: Path, start: int, config: ReplayConfig, rng: np.rand
                         toggle_steps=int(rng.integers(*config.gripper_steps)))
 
 
-def plan_replays(paths: list[Path], count: int, table_z: float, config: ReplayConfig) -> list[tuple[int, Perturbation]]:
-    """``count`` (demo index, perturbation) pairs, demos taken in turn, kinds drawn uniformly."""
-    rng = np.random.default_rng(config.seed)
+def plan_replays(paths: list[Path], count: int, table_z: float, config: ReplayConfig,
+                 rng: np.random.Generator) -> list[tuple[int, Perturbation]]:
+    """``count`` (demo index, perturbation) pairs, demos taken in turn, kinds drawn uniformly from ``rng``."""
     plan = []
     for i in range(count):
         demo = i % len(paths)

@@ -1,0 +1,206 @@
+"""2D polygon navigation as a :class:`~modeground.domain.Domain`.
+
+A replay is kinematic: the perturbed state sequence is the replay, and the task's oracle
+labels it, so drawing a perturbation means drawing the whole perturbed path
+(:mod:`.perturb`) and replaying a batch of them is one vectorised oracle call.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from modeground.config import ProbeRounds, ReplayBudget, RunConfig
+from modeground.data import TrajectorySet
+from modeground.domain import Domain, Feature, GroundTruth
+from modeground.domains.nav.demos import scripted_demos
+from modeground.domains.nav.evaluation import mode_miou
+from modeground.domains.nav.perturb import KINDS, BoundaryProbes, perturb_detour, perturb_impulse, perturb_probe
+from modeground.domains.nav.policies import PolicyEvalConfig
+from modeground.domains.nav.probes import boundary_points, boundary_sides
+from modeground.domains.nav.task import PolygonTask
+from modeground.errors import InputError
+from modeground.grounding.train import TrainConfig, with_failure_loss
+from modeground.metrics import mode_overlap
+from modeground.spec import TaskSpec
+
+FEATURES = (Feature("x", "the point robot's horizontal position"),
+            Feature("y", "the point robot's vertical position"))
+
+
+def nav_train_config() -> TrainConfig:
+    """The training defaults of ``run nav``, for its 4000 replays (docs/nav-measurements.md, "Training, as
+    measured"): 2400 updates in 60 epochs of 40 batches (``TrainConfig`` has 6000 for
+    1000 trajectories; the boundary probes that follow decide most boundaries, but after 40
+    epochs a spill of the goal can outlast them), its race of 400 updates, the success-weight
+    ramp over 800, and L_fail in log space at weight 0.5 (``TrainConfig`` keeps the paper's
+    L_fail at weight 1)."""
+    return with_failure_loss(TrainConfig(epochs=60, race_epochs=10, anneal_epochs=20, warmup_epochs=5), "log")
+
+
+@dataclass(frozen=True)
+class NavSettings:
+    """``perturbation``: the replays' kind (detour, impulse or mixed); ``policies``: also
+    evaluate BC, GLiDE+BC and GLiDE+Planning (Table 1) with ``policy``."""
+
+    perturbation: str = "detour"
+    policies: bool = False
+    policy: PolicyEvalConfig = field(default_factory=PolicyEvalConfig)
+
+    def __post_init__(self) -> None:
+        if self.perturbation not in KINDS:
+            raise InputError(f"option '--perturbation' is {self.perturbation!r}; expected one of {', '.join(KINDS)}")
+
+
+class NavDomain(Domain):
+    name = "nav"
+    features = FEATURES
+    perturbations = KINDS
+    record_suffix = ".npz"
+    ablations = ("no_counterfactual", "wrong_feasibility", "no_prediction_losses", "kmeans")  # Fig. 4 c-e
+
+    def __init__(self, task: PolygonTask, settings: NavSettings = NavSettings()):
+        self.task, self.config = task, settings
+        self.description = task.description()
+
+    @staticmethod
+    def run_config(seed: int = 0) -> RunConfig:
+        """``run nav``'s defaults: 6 demonstrations, 2000 successful and 2000 failing replays,
+        250 + 250 held out, and two rounds of boundary probes (as many again each), each
+        followed by fine-tuning (beyond the paper; docs/nav-measurements.md, "Measured")."""
+        budget = ReplayBudget(successes=2000, failures=2000)
+        return RunConfig(seed=seed, demos=6, replays=budget, test=ReplayBudget(successes=250, failures=250),
+                         probes=ProbeRounds(rounds=2, training="fine_tune", budget=budget),
+                         train=replace(nav_train_config(), seed=seed))
+
+    def settings(self) -> dict:
+        return {"task": self.task.to_dict(), **asdict(self.config)}
+
+    def train_config(self) -> TrainConfig:
+        return nav_train_config()
+
+    def save_task(self, out: Path) -> None:
+        self.task.save(out / "task.json")
+
+    # --- demonstrations -----------------------------------------------------------------
+
+    def demonstrations(self, count: int, seed: int) -> TrajectorySet:
+        return scripted_demos(self.task, count, seed=seed)
+
+    def load_demonstrations(self, path: Path) -> TrajectorySet:
+        demos = TrajectorySet.load(path)
+        if demos.states.shape[2] != 2:
+            raise InputError(f"field 'states' has shape {demos.states.shape}; a 2D task's states are (N, T, 2) "
+                             "positions (x, y)", str(path))
+        if not demos.success.all():
+            raise InputError(f"field 'success' marks {int((~demos.success).sum())} trajectories failed; "
+                             "demonstrations must all succeed", str(path))
+        if not self.task.success(demos.states, demos.lengths).all():
+            bad = int(np.flatnonzero(~self.task.success(demos.states, demos.lengths))[0])
+            raise InputError(f"trajectory {bad} does not solve this task (the oracle says it fails)", str(path))
+        return TrajectorySet(demos.states, demos.success, demos.lengths, ("x", "y"))
+
+    # --- replays ------------------------------------------------------------------------
+
+    def draw_replays(self, demos: TrajectorySet, count: int, rng: np.random.Generator) -> np.ndarray:
+        """``(count, T, 2)`` perturbed paths of the configured kind."""
+        bounds, states = self.task.bounds, demos.states
+        if self.config.perturbation == "mixed":
+            half = count // 2
+            return np.concatenate([perturb_detour(states, rng, half, bounds),
+                                   perturb_impulse(states, rng, count - half, bounds)])
+        perturb = perturb_detour if self.config.perturbation == "detour" else perturb_impulse
+        return perturb(states, rng, count, bounds)
+
+    def probes(self, predict, spec: TaskSpec, demos: TrajectorySet):
+        """Jumps to the grounding's boundaries on the evaluation grid and back
+        (:func:`~.perturb.perturb_probe`)."""
+        xs, ys, grid = self.task.grid()
+        predicted = predict(grid).reshape(len(ys), len(xs))
+        aims = BoundaryProbes(boundary_points(predicted, grid), boundary_sides(predicted), predict(demos.states),
+                              spec.feasibility_matrix())
+        return lambda count, rng: perturb_probe(demos.states, rng, count, self.task.bounds, aims)
+
+    def replay(self, demos: TrajectorySet, draws: np.ndarray) -> TrajectorySet:
+        return TrajectorySet(draws, self.task.success(draws), feature_names=demos.feature_names)
+
+    def join(self, parts: list[TrajectorySet]) -> TrajectorySet:
+        return TrajectorySet.concatenate(parts)
+
+    def select(self, records: TrajectorySet, index: np.ndarray) -> TrajectorySet:
+        return records.subset(index)
+
+    def trajectories(self, records: TrajectorySet) -> TrajectorySet:
+        return records
+
+    def save_records(self, records: TrajectorySet, path: Path) -> None:
+        records.save(path)
+
+    def load_records(self, path: Path) -> TrajectorySet:
+        return TrajectorySet.load(path)
+
+    # --- evaluation ---------------------------------------------------------------------
+
+    def ground_truth(self) -> NavGroundTruth:
+        return NavGroundTruth(self.task)
+
+    def extra_results(self, run) -> dict:
+        extra = {"modes": self.task.num_modes, "demo_segmentation_accuracy": run.results["mode_accuracy"],
+                 "augment_seconds": sum(run.log.get(stage) or 0.0 for stage in ("demos", "replays", "test"))}
+        if self.config.policies:
+            from modeground.domains.nav.policies import evaluate_and_plot_policies
+
+            progress = (lambda name: run.progress(name, 0, 1)) if run.progress else None
+            extra["policies"] = evaluate_and_plot_policies(self.task, run.grounding.model, run.spec, run.demos,
+                                                           self.config.policy, run.config.seed, run.out, progress)
+        return extra
+
+
+class NavGroundTruth(GroundTruth):
+    """A state's true mode is the first polygon that covers it, else free space; a
+    grounding is scored on the evaluation grid by overlap and mIoU."""
+
+    def __init__(self, task: PolygonTask):
+        self.task, self.num_modes = task, task.num_modes
+
+    def modes(self, records: TrajectorySet) -> np.ndarray:
+        return np.where(records.mask, self.task.true_modes(records.states), -1)
+
+    def metrics(self, predict) -> dict[str, float]:
+        _, _, grid = self.task.grid()
+        predicted, truth = predict(grid), self.task.true_modes(grid)
+        return {"mode_overlap": mode_overlap(predicted, truth), "mode_miou": mode_miou(predicted, truth, self.num_modes)}
+
+    def plots(self, out: Path, demos: TrajectorySet, predictions, metrics, replays: TrajectorySet) -> None:
+        from modeground.domains.nav import plots
+
+        _, _, grid = self.task.grid()
+        maps = {name: (predict(grid), metrics[name]["mode_overlap"]) for name, predict in predictions.items()}
+        plots.plot_task(self.task, demos.states, out / "task.png")
+        plots.plot_replays(self.task, replays.states, replays.success, out / "replays.png")
+        plots.plot_mode_map(self.task, maps["GLiDE"][0], out / "mode_map.png", metrics["GLiDE"]["mode_overlap"],
+                            metrics["GLiDE"]["mode_miou"])
+        if len(maps) > 1:
+            plots.plot_mode_maps(self.task, maps, out / "ablations.png")
+
+
+@dataclass
+class AugmentReport:
+    raw_success_fraction: float
+    generated: int
+
+
+def augment(task: PolygonTask, demos: TrajectorySet, n_success: int, n_fail: int, seed: int,
+            kind: str = "detour", batch: int = 2000) -> tuple[TrajectorySet, AugmentReport]:
+    """``n_success`` successful and ``n_fail`` failing perturbed replays of ``demos`` (of
+    ``kind``), labelled by the task's oracle: the first round of ``run nav``, alone."""
+    from modeground.execute import Executor
+    from modeground.run import collect_balanced
+
+    domain = NavDomain(task, NavSettings(perturbation=kind))
+    data, tried, succeeded = collect_balanced(
+        domain, demos, lambda n, rng: domain.draw_replays(demos, n, rng),
+        ReplayBudget(successes=n_success, failures=n_fail, batch=batch), np.random.default_rng(seed), Executor())
+    return data, AugmentReport(raw_success_fraction=succeeded / tried, generated=tried)

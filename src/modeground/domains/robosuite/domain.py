@@ -1,0 +1,212 @@
+"""robosuite Lift, Can and Square as a :class:`~modeground.domain.Domain` (needs the
+``[robosuite]`` extra when it records or replays).
+
+Records are simulated :class:`~.episode.Episode` lists, kept in robomimic-layout HDF5;
+a draw is ``(demonstration index, Perturbation)`` and a replay follows the
+demonstration's end-effector path with that perturbation in this process's simulator
+(:func:`.replay.replay`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from modeground.config import RunConfig
+from modeground.domain import Domain, Feature, GroundTruth
+from modeground.domains.robosuite.dataset import episode_to_trajectory, load_episodes, to_trajectory_set, true_modes
+from modeground.domains.robosuite.episode import Episode
+from modeground.domains.robosuite.probes import ProbeConfig, plan_push_releases, plan_release_probes
+from modeground.domains.robosuite.replay import KINDS, ReplayConfig, plan_replays
+from modeground.domains.robosuite.replay import Path as ReplayPath
+from modeground.domains.robosuite.replay import replay as replay_one
+from modeground.domains.robosuite.tasks import ManipulationTask, get_task
+from modeground.errors import InputError
+from modeground.grounding.losses import LossWeights
+from modeground.grounding.train import TrainConfig
+from modeground.spec import TaskSpec
+
+ABLATIONS = ("no_outcome_loss", "no_dynamics", "no_dynamics_state", "no_prediction_losses", "no_feature_selection",
+             "kmeans")  # Table 2, and the beyond-the-paper terms
+
+
+def manipulation_train_config(push_releases: int = 0) -> TrainConfig:
+    """The training defaults for manipulation (docs/manipulation-measurements.md): the dynamics loss
+    (lambda_d 15; 10 before replays ended at success, "Replays end when the task is done")
+    places the reach/contact boundary that no success label constrains;
+    the outcome loss places the modes where letting go succeeds, at weight 3 where the
+    run trains on push releases (``push_releases`` per demonstration), whose outcomes must
+    outweigh the dynamics term's pull on the placing boundary, else 1; the initial-mode
+    prior on training states keeps unconstrained states in mode 0; a failure may end
+    outside the final mode (a dropped object); the race keeps the hypothesis with the
+    lowest training loss, dynamics and outcomes included; two restarts, the lower final
+    loss kept, since a race can keep a merged grounding (docs/manipulation-measurements.md,
+    "Restarts"; a third restart kept a shifted grounding on Can 1: "Push releases on by default for Square")."""
+    return TrainConfig(epochs=200, race_epochs=30, anneal_epochs=30, batch_size=50, failures_keep_final=False,
+                       prior_on_states=True, race_by="loss", restarts=2,
+                       weights=LossWeights(success=300.0, failure=1.0, init_final=1.0, dynamics=15.0,
+                                           initial_mode_prior=0.3, outcome=3.0 if push_releases else 1.0))
+
+
+def describe(name: str, task: ManipulationTask) -> str:
+    """What a feature of ``task`` is, in a few words (listed in the LLM prompt)."""
+    if name == "robot0_eef_pos":
+        return "the end effector's position, world frame (m)"
+    if name == "robot0_eef_quat":
+        return "the end effector's orientation, quaternion (x, y, z, w)"
+    if name == "gripper_state":
+        return "the finger opening (m), about 0.08 when open"
+    thing = name.split("_", 1)[0]
+    if name.endswith("_to_robot0_eef_pos"):
+        return f"the {thing}'s position minus the end effector's, world axes (m)"
+    if name.endswith("_to_robot0_eef_quat"):
+        return f"the {thing}'s orientation relative to the end effector"
+    if name.endswith("_quat"):
+        return f"the {thing}'s orientation, quaternion (x, y, z, w)"
+    return f"the {thing}'s position, world frame (m)"
+
+
+@dataclass(frozen=True)
+class RobosuiteSettings:
+    """``task``: lift, can or square; ``replay``: how replays are perturbed and when they
+    end; ``probes``: push releases and release probes (beyond the paper)."""
+
+    task: str = "lift"
+    replay: ReplayConfig = field(default_factory=ReplayConfig)
+    probes: ProbeConfig = field(default_factory=ProbeConfig)
+
+    @classmethod
+    def for_task(cls, task: str, push_releases: int | None = None, **fields) -> RobosuiteSettings:
+        """The defaults for ``task``: its own push releases (``ManipulationTask.push_releases``)
+        unless ``push_releases`` is given (``probes``' other settings are kept)."""
+        push = get_task(task).push_releases if push_releases is None else push_releases
+        return cls(task=task, probes=replace(fields.pop("probes", ProbeConfig()), push_releases=push), **fields)
+
+
+class RobosuiteDomain(Domain):
+    name = "robosuite"
+    perturbations = KINDS
+    record_suffix = ".hdf5"
+    ablations = ABLATIONS
+
+    def __init__(self, settings: RobosuiteSettings = RobosuiteSettings()):
+        self.config = settings
+        self.task = get_task(settings.task)
+        self.description = self.task.description
+        self.features = tuple(Feature(name, describe(name, self.task), width) for name, width in self.task.features)
+        self._sim = None
+        self._paths: tuple[int, list[ReplayPath]] | None = None
+
+    def __getstate__(self) -> dict:  # a worker process makes its own simulator
+        return {**self.__dict__, "_sim": None, "_paths": None}
+
+    @property
+    def sim(self):
+        if self._sim is None:
+            from modeground.domains.robosuite.sim import ManipulationSim
+
+            self._sim = ManipulationSim(self.task)
+        return self._sim
+
+    @staticmethod
+    def run_config(task: str, seed: int = 0, push_releases: int | None = None) -> RunConfig:
+        """``run robosuite``'s defaults for ``task``: 10 demonstrations, 200 replays in 2
+        workers, every ablation, and the training that goes with the task's push releases."""
+        push = get_task(task).push_releases if push_releases is None else push_releases
+        return RunConfig(seed=seed, demos=10, replays=replace(RunConfig().replays, count=200), workers=2,
+                         train=replace(manipulation_train_config(push), seed=seed), ablations=ABLATIONS)
+
+    def settings(self) -> dict:
+        return asdict(self.config)
+
+    def train_config(self) -> TrainConfig:
+        return manipulation_train_config(self.config.probes.push_releases)
+
+    # --- demonstrations -----------------------------------------------------------------
+
+    def demonstrations(self, count: int, seed: int, max_tries: int = 3) -> list[Episode]:
+        """``count`` successful scripted demonstrations; each records in its attrs the attempt
+        it was (attempt k places the objects from seed ``seed * 100_000 + k``)."""
+        from modeground.domains.robosuite.scripted import scripted_demo
+
+        demos, attempt = [], 0
+        while len(demos) < count:
+            if attempt >= max_tries * count:
+                raise InputError(f"the scripted {self.task.name} demonstrator succeeded {len(demos)} times "
+                                 f"in {attempt} attempts")
+            episode = scripted_demo(self.sim, seed * 100_000 + attempt)
+            episode.attrs["attempt"] = attempt
+            attempt += 1
+            if episode.success:
+                demos.append(episode)
+        return demos
+
+    def load_demonstrations(self, path: Path) -> list[Episode]:
+        """A robomimic low-dim file (ours, or robomimic's own: features are then recomputed
+        from its MuJoCo states)."""
+        demos = load_episodes(self.task, path, self.sim)
+        failed = [i for i, d in enumerate(demos) if not d.success]
+        if failed:
+            raise InputError(f"data/demo_{failed[0]} is marked failed; demonstrations must all succeed", str(path))
+        return demos
+
+    # --- replays ------------------------------------------------------------------------
+
+    def paths(self, demos: list[Episode]) -> list[ReplayPath]:
+        """The demonstrations' end-effector paths (kept for the last demonstrations asked)."""
+        if self._paths is None or self._paths[0] != id(demos):
+            self._paths = (id(demos), [ReplayPath.of(self.task, d) for d in demos])
+        return self._paths[1]
+
+    def draw_replays(self, demos, count: int, rng: np.random.Generator) -> list:
+        return plan_replays(self.paths(demos), count, self.sim.scene.table_z, self.config.replay, rng)
+
+    def aimed_replays(self, demos, seed: int) -> dict[str, list]:
+        """Push releases at the end of each hold (``probes.push_releases`` per demonstration)."""
+        if not self.config.probes.push_releases:
+            return {}
+        return {"push_release": plan_push_releases(self.paths(demos), self.config.probes, self.config.replay,
+                                                   seed=(seed, 0))}
+
+    def probes(self, predict, spec: TaskSpec, demos):
+        """Releases around each mode change of the grounding's segmentation of the demonstrations."""
+        modes = predict(self.trajectories(demos).states)
+        return lambda count, rng: plan_release_probes(self.paths(demos), modes, self.config.probes,
+                                                      self.config.replay.gripper_steps, seed=rng)
+
+    def replay(self, demos, draws) -> list[Episode]:
+        paths = self.paths(demos)
+        return [replay_one(self.sim, paths[d], p, self.config.replay) for d, p in draws]
+
+    def trajectories(self, records: list[Episode]):
+        return to_trajectory_set(self.task, records)
+
+    def save_records(self, records: list[Episode], path: Path) -> None:
+        from modeground.domains.robosuite.robomimic import write_trajectories
+
+        model = self.sim.model_xml()
+        write_trajectories(path, [episode_to_trajectory(self.task, e, model) for e in records], self.sim.env_args())
+
+    def load_records(self, path: Path) -> list[Episode]:
+        return load_episodes(self.task, path)
+
+    # --- evaluation ---------------------------------------------------------------------
+
+    def ground_truth(self) -> RobosuiteGroundTruth:
+        return RobosuiteGroundTruth(self)
+
+    def extra_results(self, run) -> dict:
+        attempts = [d.attrs.get("attempt") for d in run.demos]  # none in demonstrations read from a file
+        return {"task": self.task.name, "demo_attempts": None if None in attempts else max(attempts) + 1}
+
+
+class RobosuiteGroundTruth(GroundTruth):
+    """The paper's appendix rules (:mod:`.modes`), from contacts and object poses."""
+
+    def __init__(self, domain: RobosuiteDomain):
+        self.domain, self.num_modes = domain, domain.task.num_modes
+
+    def modes(self, records: list[Episode]) -> np.ndarray:
+        return true_modes(self.domain.task, self.domain.sim.scene, records)

@@ -1,0 +1,121 @@
+"""One executor for replays: in this process, or in a pool of worker processes.
+
+Draws are made up front in the run's process, so the records of a draw do not depend on
+the worker that replays it: the same seed gives the same files whatever the worker
+count. :func:`replay_to_file` streams a stage's replays to disk in parts, each written
+atomically under ``<file>.parts/``; a rerun skips the parts already there, and when all
+are done they are joined into the file and the parts removed, so an interrupted and an
+uninterrupted stage give the same file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing
+import shutil
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import asdict, is_dataclass
+from pathlib import Path
+from typing import Any, Callable, Iterator, Sequence
+
+import numpy as np
+
+from modeground.errors import InputError
+from modeground.io import read_json, write_json_atomic
+
+_worker: tuple[Any, Any] | None = None  # (domain, demos) of this worker process
+
+
+def _start_worker(domain, demos) -> None:
+    global _worker
+    _worker = (domain, demos)
+
+
+def _replay_part(draws: Sequence):
+    domain, demos = _worker
+    return domain.replay(demos, draws)
+
+
+class Executor:
+    """Replays slices of draws with ``domain.replay``: serially for one worker, else in
+    ``workers`` spawned processes (a fresh interpreter each: no torch or simulator state is
+    forked), each holding its own copy of the domain and the demonstrations."""
+
+    def __init__(self, workers: int = 1):
+        if workers < 1:
+            raise InputError(f"the worker count is {workers}; expected at least 1")
+        self.workers = workers
+
+    def map(self, domain, demos, parts: list[Sequence]) -> Iterator:
+        """The records of each slice of draws in ``parts``, in order."""
+        if self.workers == 1 or len(parts) <= 1:
+            yield from (domain.replay(demos, part) for part in parts)
+            return
+        context = multiprocessing.get_context("spawn")
+        try:
+            with ProcessPoolExecutor(min(self.workers, len(parts)), mp_context=context, initializer=_start_worker,
+                                     initargs=(domain, demos)) as pool:
+                yield from pool.map(_replay_part, parts)
+        except BrokenProcessPool:
+            raise RuntimeError(
+                f"the {self.workers} replay worker processes could not start or died; a script that runs "
+                "replays in workers must guard its code with 'if __name__ == \"__main__\":' (spawned workers "
+                "import the main module again), and its domain must be defined at a module's top level") from None
+
+
+def chunks(draws: Sequence, size: int) -> list[Sequence]:
+    return [draws[start:start + size] for start in range(0, len(draws), size)]
+
+
+def draws_digest(draws: Sequence) -> str:
+    """SHA-256 of the draws, to recognise the parts of an unfinished stage."""
+    digest = hashlib.sha256()
+    if isinstance(draws, np.ndarray):
+        digest.update(np.ascontiguousarray(draws).tobytes())
+        return digest.hexdigest()
+    for draw in draws:
+        digest.update(json.dumps(draw, default=_jsonable, sort_keys=True).encode())
+    return digest.hexdigest()
+
+
+def _jsonable(value):
+    if is_dataclass(value):
+        return asdict(value)
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"a draw holds a {type(value).__name__}, which the digest cannot read")
+
+
+def replay_to_file(domain, demos, draws: Sequence, path: str | Path, executor: Executor, part_size: int,
+                   progress: Callable[[Any], None] | None = None):
+    """Replays ``draws`` into ``path`` (``domain.save_records``), resuming the parts of an
+    interrupted call; returns the records. ``progress(records)`` is called once per part."""
+    path = Path(path)
+    parts_dir = path.with_name(path.name + ".parts")
+    parts_dir.mkdir(parents=True, exist_ok=True)
+    manifest = parts_dir / "manifest.json"
+    fingerprint = {"count": len(draws), "part_size": part_size, "draws_sha256": draws_digest(draws)}
+    if manifest.is_file() and read_json(manifest) != fingerprint:
+        raise InputError("unfinished replays of other draws are here; remove the folder or rerun with the same "
+                         "settings", str(parts_dir))
+    write_json_atomic(manifest, fingerprint)
+    slices = chunks(draws, part_size)
+    part_file = [parts_dir / f"part_{i:05d}{domain.record_suffix}" for i in range(len(slices))]
+    done = {}
+    for i, file in enumerate(part_file):
+        if file.is_file():
+            done[i] = domain.load_records(file)
+            progress and progress(done[i])
+    missing = [i for i in range(len(slices)) if i not in done]
+    for i, records in zip(missing, executor.map(domain, demos, [slices[i] for i in missing])):
+        domain.save_records(records, part_file[i])
+        done[i] = records
+        progress and progress(records)
+    records = domain.join([done[i] for i in range(len(slices))])
+    domain.save_records(records, path)
+    shutil.rmtree(parts_dir)
+    return records

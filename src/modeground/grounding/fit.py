@@ -1,0 +1,91 @@
+"""A grounding trained and saved, whatever the method (GLiDE, an ablation, k-means), and
+read back: what the ``train`` and ``evaluate`` commands and the run loop call."""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Callable, Protocol
+
+import numpy as np
+
+from modeground.baselines.kmeans import KMeansSegmenter
+from modeground.data import TrajectorySet
+from modeground.errors import InputError
+from modeground.grounding.ablations import ablate
+from modeground.grounding.model import ModeClassifier
+from modeground.grounding.train import TrainConfig, train_classifier
+from modeground.io import write_json_atomic
+from modeground.spec import TaskSpec
+
+
+class Segmenter(Protocol):
+    def predict(self, states: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass
+class Grounding:
+    """A trained segmenter with the spec it was trained under and the columns it reads:
+    ``columns`` are the names of the state columns it takes, in order, out of states laid
+    out as ``feature_names`` (the domain's full layout)."""
+
+    model: Segmenter
+    spec: TaskSpec
+    columns: tuple[str, ...]
+    feature_names: tuple[str, ...]
+
+    def predict(self, states: np.ndarray) -> np.ndarray:
+        """``states: (..., D)`` in the full layout -> ``(...) int64`` modes."""
+        if self.columns == self.feature_names:
+            return self.model.predict(states)
+        index = [self.feature_names.index(name) for name in self.columns]
+        return self.model.predict(np.asarray(states)[..., index])
+
+
+def fit_grounding(spec: TaskSpec, data: TrajectorySet, config: TrainConfig, out: str | Path,
+                  ablation: str | None = None, resume: bool = False,
+                  progress: Callable[[int, dict], None] | None = None) -> tuple[Grounding, dict]:
+    """Trains the classifier (or the k-means baseline) under ``ablation`` on ``data`` and
+    saves it in ``out``; ``resume`` continues an interrupted training there."""
+    out = Path(out)
+    full_names = data.feature_names
+    spec, data, config = ablate(ablation, spec, data, config)
+    data = data.select_features(spec.features)
+    if ablation == "kmeans":
+        started = time.perf_counter()
+        model = KMeansSegmenter(spec.num_modes, config.seed).fit(data.subset(data.success))
+        out.mkdir(parents=True, exist_ok=True)
+        model.save(out)
+        summary = {"train_seconds": time.perf_counter() - started, "num_modes": spec.num_modes}
+    else:
+        model, summary = train_classifier(data, spec.feasibility_matrix(), config, workdir=out, resume=resume,
+                                          progress=progress)
+        model.save(out)
+        summary["num_modes"] = spec.num_modes
+        write_json_atomic(out / "train.json", {"config": asdict(config), "spec": spec.to_dict(),
+                                                "ablation": ablation, "summary": summary})
+    return Grounding(model, spec, data.feature_names, full_names), summary
+
+
+def load_segmenter(directory: str | Path) -> tuple[Segmenter, TaskSpec | None]:
+    """A saved classifier or k-means model and, where saved, the spec it was trained with."""
+    directory = Path(directory)
+    meta_path = directory / "model.json"
+    if not meta_path.is_file():
+        raise InputError("no model.json here; expected a model directory written by 'modeground train'", str(directory))
+    meta = json.loads(meta_path.read_text())
+    model = KMeansSegmenter.load(directory, meta) if meta.get("kind") == "kmeans" else ModeClassifier.load(directory)
+    spec = None
+    if (directory / "train.json").is_file():
+        spec = TaskSpec.from_dict(json.loads((directory / "train.json").read_text())["spec"])
+    return model, spec
+
+
+def input_width(model: Segmenter) -> int:
+    """How many state columns ``model`` reads."""
+    if isinstance(model, KMeansSegmenter):
+        return int(model.centres.shape[1])
+    return int(model.config.input_dim)
+
