@@ -50,7 +50,9 @@ class RunConfig:
     """The run loop's settings; with the domain's own (:meth:`Domain.settings`) they are
     everything needed to rerun a result, and ``config.json`` holds both.
 
-    ``demos_file``: demonstrations read from a file instead of recorded; ``test``: held-out
+    ``demos_file``: demonstrations read from a file instead of recorded;
+    ``train_on_demos``: the demonstrations are trained on with the replays, as the
+    successful trajectories they are; ``test``: held-out
     replays whose label accuracy is reported; ``spec_file``: a task spec to use instead of
     asking the LLM; ``ablations``: the methods trained beside GLiDE; ``workers``: replay
     processes; ``part_size``: replays per part file of a resumable stage."""
@@ -58,6 +60,7 @@ class RunConfig:
     seed: int = 0
     demos: int = 6
     demos_file: str | None = None
+    train_on_demos: bool = True
     replays: ReplayBudget = field(default_factory=lambda: ReplayBudget(count=200))
     test: ReplayBudget | None = None
     probes: ProbeRounds = field(default_factory=ProbeRounds)

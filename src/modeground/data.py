@@ -181,9 +181,11 @@ class TrajectorySet:
 
     @staticmethod
     def concatenate(sets: list[TrajectorySet]) -> TrajectorySet:
-        """Joins sets of equal T and D."""
+        """Joins sets of equal D; a shorter T is padded to the longest by repeating each
+        trajectory's last row (padding past ``lengths``, which it keeps)."""
+        longest = max(s.states.shape[1] for s in sets)
         return TrajectorySet(
-            np.concatenate([s.states for s in sets]),
+            np.concatenate([s.padded_states(longest) for s in sets]),
             np.concatenate([s.success for s in sets]),
             np.concatenate([s.lengths for s in sets]),
             sets[0].feature_names,
@@ -191,6 +193,10 @@ class TrajectorySet:
             np.concatenate([s.perturbed_steps for s in sets]),
         )
 
+    def padded_states(self, steps: int) -> np.ndarray:
+        """``(N, steps, D)``: the states, the last row repeated out to ``steps``."""
+        extra = steps - self.states.shape[1]
+        return self.states if extra <= 0 else np.concatenate([self.states, np.repeat(self.states[:, -1:], extra, 1)], 1)
 
 def _perturbations_from(arrays: dict, lengths: np.ndarray, src: str) -> tuple[tuple[str, ...], np.ndarray | None]:
     """The optional ``perturbations (N,)`` and ``perturbed_steps (N, 2)`` of a trajectory file,

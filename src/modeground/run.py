@@ -197,18 +197,20 @@ def _demonstrations(state: RunState, given=None):
 
 
 def _replays(state: RunState) -> TrajectorySet:
-    """The first round: ``config.replays`` perturbed replays of the demonstrations."""
+    """The first round: ``config.replays`` perturbed replays of the demonstrations; returns
+    what is trained on (the demonstrations first, where ``config.train_on_demos``)."""
     domain, demos, config = state.domain, state.demos, state.config
     records = collect(state, "replays", lambda n, rng: domain.draw_replays(demos, n, rng), config.replays,
                       stream(config.seed, "replays"), state.out / f"replays{domain.record_suffix}")
     data = domain.trajectories(records)
+    trained = TrajectorySet.concatenate([domain.trajectories(demos), data]) if config.train_on_demos else data
     state.results.update(replays=len(data), replay_success_fraction=float(data.success.mean()),
                          replay_steps=int(data.lengths.sum()), demos=len(domain.trajectories(demos)),
                          demo_seconds=state.log.get("demos"), replay_seconds=state.log.get("replays"),
                          oracle_calls=state.log.get("replays", "oracle_calls"))
     if config.replays.count is None:
         state.results["raw_success_fraction"] = state.log.get("replays", "raw_success_fraction")
-    return data
+    return trained
 
 
 def _test_replays(state: RunState) -> TrajectorySet | None:
@@ -227,7 +229,7 @@ def _aimed_replays(state: RunState) -> None:
     domain = state.domain
     for name, draws in domain.aimed_replays(state.demos, state.config.seed).items():
         path = state.out / "probes" / f"{name}{domain.record_suffix}"
-        records = _replay_file(state, name, draws, path) if len(draws) else None
+        records = collect(state, name, lambda count, rng, draws=draws: draws, None, None, path)
         aimed = domain.trajectories(records) if records is not None else None
         state.results.update({f"{name}s": 0 if aimed is None else len(aimed),
                               f"{name}_success_fraction": None if aimed is None else float(aimed.success.mean()),
@@ -237,7 +239,7 @@ def _aimed_replays(state: RunState) -> None:
 
 
 def collect(state: RunState, stage: str, draw: Callable[[int | None, np.random.Generator], Sequence],
-            budget: ReplayBudget | None, rng: np.random.Generator, path: Path):
+            budget: ReplayBudget | None, rng: np.random.Generator | None, path: Path):
     """A stage's labelled replays in ``path`` (read back when it is there): ``budget.count``
     (or, for None, as many as ``draw`` makes) replayed into the file by parts, resumably;
     or ``budget.successes`` and ``budget.failures`` collected in batches."""

@@ -67,11 +67,11 @@ class NavDomain(Domain):
 
     @staticmethod
     def run_config(seed: int = 0) -> RunConfig:
-        """``run nav``'s defaults: 6 demonstrations, 2000 successful and 2000 failing replays,
-        250 + 250 held out, and two rounds of boundary probes (as many again each), each
+        """``run nav``'s defaults: 6 demonstrations, 2000 successful and 2000 failing replays
+        (trained on without the demonstrations), 250 + 250 held out, and two rounds of boundary probes (as many again each), each
         followed by fine-tuning (beyond the paper; docs/nav-measurements.md, "Measured")."""
         budget = ReplayBudget(successes=2000, failures=2000)
-        return RunConfig(seed=seed, demos=6, replays=budget, test=ReplayBudget(successes=250, failures=250),
+        return RunConfig(seed=seed, demos=6, train_on_demos=False, replays=budget, test=ReplayBudget(successes=250, failures=250),
                          probes=ProbeRounds(rounds=2, training="fine_tune", budget=budget),
                          train=replace(nav_train_config(), seed=seed))
 

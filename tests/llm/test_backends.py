@@ -6,7 +6,7 @@ import sys
 
 import numpy as np
 import pytest
-from llm_server import FakeLLMServer, Scripted
+from .llm_server import FakeLLMServer, Scripted
 from typer.testing import CliRunner
 
 from modeground.cli import app
