@@ -32,10 +32,10 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from modeground.grounding.ablations import MANIPULATION_ABLATIONS
+from modeground.domains.robosuite.domain import ABLATIONS
 from modeground.io import write_json_atomic
 
-METHODS = ("GLiDE", *MANIPULATION_ABLATIONS)
+METHODS = ("GLiDE", *ABLATIONS)
 
 
 def table(args) -> None:
@@ -86,26 +86,27 @@ def _accuracy(row: dict, method: str) -> str:
 
 
 def throughput(args) -> None:
-    from modeground.domains.robosuite.generate import generate_replays
-    from modeground.domains.robosuite.replay import ReplayConfig
-    from modeground.domains.robosuite.scripted import scripted_demo
-    from modeground.domains.robosuite.sim import ManipulationSim
-    from modeground.domains.robosuite.tasks import get_task
+    import numpy as np
 
-    sim = ManipulationSim(get_task(args.task))
-    demos = [scripted_demo(sim, seed) for seed in range(4)]
+    from modeground.domains.robosuite.domain import RobosuiteDomain, RobosuiteSettings
+    from modeground.domains.robosuite.scripted import scripted_demo
+    from modeground.execute import Executor, replay_to_file
+
+    domain = RobosuiteDomain(RobosuiteSettings(task=args.task))
+    demos = [scripted_demo(domain.sim, seed) for seed in range(4)]
+    draws = domain.draw_replays(demos, args.replays, np.random.default_rng(0))
     rates, steady = {}, {}
     for workers in (1, args.workers):
         out = Path(f"bench/throughput_{args.task}_{workers}.hdf5")
         out.unlink(missing_ok=True)
-        finished: list[tuple[float, int]] = []  # (when, steps) per replay, in plan order
+        finished: list[tuple[float, int]] = []  # (when, steps) per part of replays, in plan order
         started = time.perf_counter()
-        episodes = generate_replays(sim, demos, out, args.replays, ReplayConfig(), workers=workers,
-                                    progress=lambda e: finished.append((time.perf_counter(), len(e))))
+        episodes = replay_to_file(domain, demos, draws, out, Executor(workers), part_size=args.part_size,
+                                  progress=lambda part: finished.append((time.perf_counter(), sum(map(len, part)))))
         seconds = time.perf_counter() - started
         steps = sum(len(e) for e in episodes)
         rates[workers] = steps / seconds
-        # after the first `workers` replays, once every worker has started
+        # after the first `workers` parts, once every worker has started
         later = finished[workers:]
         steady[workers] = sum(n for _, n in later) / (finished[-1][0] - finished[workers - 1][0])
         print(f"{workers} worker(s): {args.replays} replays, {steps} steps in {seconds:.1f} s: "
@@ -119,12 +120,12 @@ def step(args) -> None:
     import torch
 
     from modeground.domains.robosuite.dataset import load_episodes, to_trajectory_set
+    from modeground.domains.robosuite.domain import manipulation_train_config
     from modeground.domains.robosuite.tasks import get_task
     from modeground.grounding.train import Trainer
-    from modeground.pipeline_manipulation import manipulation_train_config
     from modeground.spec import TaskSpec
 
-    task = get_task(json.loads((args.run / "config.json").read_text())["task"])
+    task = get_task(json.loads((args.run / "config.json").read_text())["domain_settings"]["task"])
     spec = TaskSpec.load(args.run / "spec.json")
     episodes = load_episodes(task, args.run / "demos.hdf5") + load_episodes(task, args.run / "replays.hdf5")
     data = to_trajectory_set(task, episodes).select_features(spec.features)
@@ -155,25 +156,25 @@ def retrain(args) -> None:
     from modeground.domains.robosuite.dataset import load_episodes, to_trajectory_set, true_modes
     from modeground.domains.robosuite.sim import ManipulationSim
     from modeground.domains.robosuite.tasks import get_task
+    from modeground.domains.robosuite.domain import manipulation_train_config
+    from modeground.grounding.fit import fit_grounding
     from modeground.metrics import mode_accuracy
-    from modeground.pipeline import fit_grounding
-    from modeground.pipeline_manipulation import manipulation_train_config, push_release_file
     from modeground.spec import TaskSpec
 
     run_config = json.loads((args.run / "config.json").read_text())
-    task = get_task(run_config["task"])
+    task = get_task(run_config["domain_settings"]["task"])
     sim = ManipulationSim(task)
     spec = TaskSpec.load(args.run / "spec.json")
     demos = load_episodes(task, args.run / "demos.hdf5")
-    push = run_config.get("probes", {}).get("push_releases", 0)  # the run's own, trained on as the pipeline does
-    files = [args.run / "replays.hdf5", *([push_release_file(args.run)] if push else []), *args.extra]
+    push = run_config["domain_settings"]["probes"]["push_releases"]  # the run's own, trained on as the run loop does
+    files = [args.run / "replays.hdf5", *([args.run / "probes" / "push_release.hdf5"] if push else []), *args.extra]
     replays = [e for f in files for e in load_episodes(task, f)]
     seed = run_config["seed"] if args.seed is None else args.seed
     config = _with_settings(replace(manipulation_train_config(push), seed=seed), args.set)
     started = time.perf_counter()
     model, summary = fit_grounding(spec, to_trajectory_set(task, demos + replays), config, args.out, resume=True)
     demo_set = to_trajectory_set(task, demos).select_features(spec.features)
-    predicted, truth = model.predict(demo_set.states), true_modes(task, sim.scene, demos)
+    predicted, truth = model.model.predict(demo_set.states), true_modes(task, sim.scene, demos)
     confusion = np.zeros((task.num_modes, task.num_modes), dtype=int)  # rows: the appendix's modes
     np.add.at(confusion, (truth[demo_set.mask], predicted[demo_set.mask]), 1)
     row = {"run": str(args.run), "out": str(args.out), "seed": seed, "set": args.set,
@@ -215,6 +216,7 @@ def main() -> None:
     p.add_argument("--task", default="lift")
     p.add_argument("--replays", type=int, default=40)
     p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--part-size", type=int, default=4)
     r = sub.add_parser("step")
     r.add_argument("--run", type=Path, required=True)
     r.add_argument("--repeats", type=int, default=5)
