@@ -436,7 +436,11 @@ def run_domain(name: str = typer.Argument(..., help="a registered domain, or an 
     from modeground.run import run
 
     with _user_errors():
-        domain = domains.get(name)()
+        try:
+            domain = domains.get(name)()
+        except TypeError as err:
+            raise InputError(f"the domain {name!r} cannot be made without arguments ({err}); it may have a "
+                             "command of its own (modeground run --help)") from None
         config = RunConfig(seed=seed, train=replace(domain.train_config(), seed=seed))
         config = replace(config, replays=replace(config.replays, count=replays or config.replays.count))
         config = _finish_run_config(config, domain, seed, ablations=ablations, epochs=epochs, hypotheses=hypotheses,

@@ -176,3 +176,26 @@ class Domain(ABC):
         """Further results after the grounding is evaluated (2D navigation: its policies);
         ``run`` is the :class:`modeground.run.RunState`."""
         return {}
+
+
+class TrajectoryDomain(Domain):
+    """A domain whose records are :class:`~modeground.data.TrajectorySet`\ s, kept as
+    ``.npz`` trajectory files: all a domain with states it can compute in arrays needs
+    (2D navigation; the README's own-domain example)."""
+
+    record_suffix = ".npz"
+
+    def join(self, parts: list[TrajectorySet]) -> TrajectorySet:
+        return TrajectorySet.concatenate(parts)
+
+    def select(self, records: TrajectorySet, index: np.ndarray) -> TrajectorySet:
+        return records.subset(index)
+
+    def trajectories(self, records: TrajectorySet) -> TrajectorySet:
+        return records
+
+    def save_records(self, records: TrajectorySet, path: Path) -> None:
+        records.save(path)
+
+    def load_records(self, path: Path) -> TrajectorySet:
+        return TrajectorySet.load(path)

@@ -98,12 +98,18 @@ class RunState:
         return lambda epoch, stats: self.progress(stage, epoch, total)
 
 
-def run(domain: Domain, config: RunConfig, out: str | Path, progress: Progress | None = None) -> dict:
-    """The whole loop in ``out``; returns (and writes) ``results.json``'s content."""
+def run(domain: Domain, config: RunConfig, out: str | Path, progress: Progress | None = None,
+        spec: TaskSpec | None = None) -> dict:
+    """The whole loop in ``out``; returns (and writes) ``results.json``'s content. ``spec``:
+    the task spec to use, instead of ``config.spec_file`` or asking the LLM."""
     for name in config.ablations:
         check_ablation(name)
     out = Path(out)
-    spec, reply = plan(domain, config)
+    if spec is None:
+        spec, reply = plan(domain, config)
+    else:
+        domain.check_plan(spec)
+        reply = None
     check_run_folder(out, domain, config, spec)
     demos_path = out / f"demos{domain.record_suffix}"
     given = domain.load_demonstrations(Path(config.demos_file)) if config.demos_file and not demos_path.is_file() \

@@ -14,7 +14,7 @@ import numpy as np
 
 from modeground.config import ProbeRounds, ReplayBudget, RunConfig
 from modeground.data import TrajectorySet
-from modeground.domain import Domain, Feature, GroundTruth
+from modeground.domain import Feature, GroundTruth, TrajectoryDomain
 from modeground.domains.nav.demos import scripted_demos
 from modeground.domains.nav.evaluation import mode_miou
 from modeground.domains.nav.perturb import KINDS, BoundaryProbes, perturb_detour, perturb_impulse, perturb_probe
@@ -54,11 +54,10 @@ class NavSettings:
             raise InputError(f"option '--perturbation' is {self.perturbation!r}; expected one of {', '.join(KINDS)}")
 
 
-class NavDomain(Domain):
+class NavDomain(TrajectoryDomain):
     name = "nav"
     features = FEATURES
     perturbations = KINDS
-    record_suffix = ".npz"
     ablations = ("no_counterfactual", "wrong_feasibility", "no_prediction_losses", "kmeans")  # Fig. 4 c-e
 
     def __init__(self, task: PolygonTask, settings: NavSettings = NavSettings()):
@@ -125,21 +124,6 @@ class NavDomain(Domain):
 
     def replay(self, demos: TrajectorySet, draws: np.ndarray) -> TrajectorySet:
         return TrajectorySet(draws, self.task.success(draws), feature_names=demos.feature_names)
-
-    def join(self, parts: list[TrajectorySet]) -> TrajectorySet:
-        return TrajectorySet.concatenate(parts)
-
-    def select(self, records: TrajectorySet, index: np.ndarray) -> TrajectorySet:
-        return records.subset(index)
-
-    def trajectories(self, records: TrajectorySet) -> TrajectorySet:
-        return records
-
-    def save_records(self, records: TrajectorySet, path: Path) -> None:
-        records.save(path)
-
-    def load_records(self, path: Path) -> TrajectorySet:
-        return TrajectorySet.load(path)
 
     # --- evaluation ---------------------------------------------------------------------
 
