@@ -17,7 +17,7 @@ the dynamics loss: psi's share of training. ``retrain`` trains GLiDE alone on a 
 directory's demos, replays and, where the run made them, push releases (plus ``--extra``
 files in the same layout) with ``--set`` changes to the run's training settings (those
 of its push releases), and appends its accuracy and
-per-sample confusion to ``--log``: how the levers of docs/manipulation-measurements.md
+per-sample confusion to ``--log``: how the levers of history/manipulation-measurements.md
 were measured.
 """
 

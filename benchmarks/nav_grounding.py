@@ -6,7 +6,7 @@ paper authors' released tasks.  Run on demand, not as a test:
     python benchmarks/nav_grounding.py augment
     python benchmarks/nav_grounding.py train-speed   # distinct-state batches against plain ones
     python benchmarks/nav_grounding.py versions --baseline REV   # run nav: commit REV against the working tree
-    python benchmarks/nav_grounding.py table      # the tables of docs/nav-measurements.md
+    python benchmarks/nav_grounding.py table      # the tables of history/nav-measurements.md
 
 Each row is measured in this process; results are written atomically after every row,
 and rows already in --out are skipped, so an interrupted benchmark resumes.
@@ -156,7 +156,7 @@ def versions(args) -> None:
 
 
 def table(args) -> None:
-    """The tables of docs/nav-measurements.md, in Markdown, from the files the other commands wrote."""
+    """The tables of history/nav-measurements.md, in Markdown, from the files the other commands wrote."""
     print("| task | overlap | mIoU | train s |\n|---|---|---|---|")
     for r in _rows(args.reference):
         print(f"| {r['task']} | {r['mode_overlap']:.3f} | {r['mode_miou']:.3f} | {r['train_seconds']:.0f} |")

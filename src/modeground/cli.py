@@ -107,7 +107,7 @@ def augment(task: Path = typer.Option(..., help="task file"), demos: Path = type
 
 _RESTARTS_HELP = "independent races (seeds seed, seed+1, ...) trained to the end; the lowest final training loss is kept (default 1; run robosuite: 2)"
 _FAILURE_LOSS_HELP = ("L_fail: 'paper' (clipped at -1, weight 1) or 'log' (max(0, -log E), weight 0.5; "
-                      "docs/nav-measurements.md)")
+                      "history/nav-measurements.md)")
 
 
 def _train_config(seed: int, epochs: Optional[int], hypotheses: Optional[int], base=None,
@@ -324,6 +324,8 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
             demos: Optional[int] = typer.Option(None, min=1, help="scripted demonstrations "
                                                 f"(default {NAV_RUN.demos})"),
             demos_file: Optional[Path] = typer.Option(None, help=_DEMOS_FILE_HELP + " (a trajectory .npz)"),
+            workers: Optional[int] = typer.Option(None, min=1, help="replay processes (the same replays whatever "
+                                                  f"the count; default {NAV_RUN.workers})"),
             n_success: Optional[int] = typer.Option(None, min=1, help="successful training replays "
                                                     f"(default {NAV_RUN.replays.successes})"),
             n_fail: Optional[int] = typer.Option(None, min=1, help="failing training replays "
@@ -361,7 +363,8 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
         config = replace(defaults, replays=budget, probes=replace(defaults.probes, rounds=rounds, budget=budget))
         config = _finish_run_config(config, domain, seed, ablations=ablations, epochs=epochs, hypotheses=hypotheses,
                                     restarts=restarts, failure_loss=failure_loss, backend=backend, model=model,
-                                    base_url=base_url, demos_file=demos_file, spec=spec, demos=demos)
+                                    base_url=base_url, demos_file=demos_file, spec=spec, demos=demos,
+                                    workers=workers)
         with _progress("", config.train.total_epochs) as update:
             results = run(domain, config, out, progress=update)
     _print_run(results, out, ("mode_overlap", "mode_miou", "label_accuracy", "train_seconds"), "mode_overlap",

@@ -179,8 +179,8 @@ class Domain(ABC):
 
 
 class TrajectoryDomain(Domain):
-    """A domain whose records are :class:`~modeground.data.TrajectorySet`\ s, kept as
-    ``.npz`` trajectory files: all a domain with states it can compute in arrays needs
+    """A domain whose records are trajectory sets (:class:`~modeground.data.TrajectorySet`),
+    kept as ``.npz`` trajectory files: all a domain with states it can compute in arrays needs
     (2D navigation; the README's own-domain example)."""
 
     record_suffix = ".npz"

@@ -127,7 +127,7 @@ def outcome_rates(beliefs: torch.Tensor, success: torch.Tensor, kinds: torch.Ten
     ``OUTCOME_PRIOR`` only keeps an empty mode's rate defined. A real prior (Beta(1, 1))
     rewards crowding same-outcome onsets into one mode, whose rate it biases least: on
     Lift, where every release fails, that alone merged "lift" into "hold"
-    (docs/manipulation-measurements.md)."""
+    (history/manipulation-measurements.md)."""
     hits = torch.einsum("hmk,m,mg->hgk", beliefs, success, kinds)
     count = torch.einsum("hmk,mg->hgk", beliefs, kinds)
     return (hits + OUTCOME_PRIOR) / (count + 2 * OUTCOME_PRIOR)

@@ -114,7 +114,7 @@ class DynamicsModel(nn.Module):
     but not motion headed for a place. ``B_k s + c_k = B_k (s - g_k)`` pulls toward a
     fixed point of the mode's own (its pseudo-attractor), so modes can also split where
     the hand's target changes; on Square it brings the learned contact boundary from 14
-    steps late to 2 (docs/manipulation-measurements.md). Starts as "keep moving as
+    steps late to 2 (history/manipulation-measurements.md). Starts as "keep moving as
     before" (A = I, B = 0, c = 0), so modes differ where motion changes: an object that
     starts moving with the hand, a gripper that stops closing on it.
 
@@ -131,7 +131,7 @@ class DynamicsModel(nn.Module):
         """``deltas: (..., D)``, ``states: (..., D)`` -> ``(H, ..., K, D)``.
 
         One matmul of ``[d, s, 1]`` with ``[A, B, c]`` per hypothesis
-        (docs/manipulation-measurements.md, "Training speed")."""
+        (history/manipulation-measurements.md, "Training speed")."""
         lead, dim = deltas.shape[:-1], deltas.shape[-1]
         parts, inputs = [self.weight], [deltas]
         if self.state_weight is not None:

@@ -3,7 +3,7 @@ probes of the classifier's own mode boundaries, each round followed by fine-tuni
 all replays.  Uniform detours seldom test the places where a grounding is
 wrong; a probe jumps to a boundary point from a mode whose round trip the spec allows
 for one side of it and not the other, so its label says which side the point is on
-(the 2D task's ``perturb_probe``; docs/nav-measurements.md, "Measured")."""
+(the 2D task's ``perturb_probe``; history/nav-measurements.md, "Measured")."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from modeground.grounding.train import TrainConfig, Trainer
 
 @dataclass(frozen=True)
 class RefineConfig:
-    """The defaults of ``run nav`` (docs/nav-measurements.md, "Measured"): each round adds as
+    """The defaults of ``run nav`` (history/nav-measurements.md, "Measured"): each round adds as
     many replays as the first training had and fine-tunes on all of them."""
 
     rounds: int = 2  # boundary-targeted rounds after the first training

@@ -1,6 +1,6 @@
 """Training the grounding classifier from success-labelled trajectories.
 
-What the paper leaves open, chosen by measurement (docs/nav-measurements.md, "Training, as measured"):
+What the paper leaves open, chosen by measurement (history/nav-measurements.md, "Training, as measured"):
 - *Success weight ramp.*  L_succ averages over the T-1 steps, so with a small lambda_s a
   grounding that drops an intermediate mode (successes then jump over it once, costing
   lambda_s / (T-1)) beats the truth; with a large one from the start, the early, nearly
@@ -85,7 +85,7 @@ class TrainConfig:
         return self.epochs * self.restarts
 
 
-# each form of L_fail at its measured weight (docs/nav-measurements.md)
+# each form of L_fail at its measured weight (history/nav-measurements.md)
 FAILURE_LOSSES = {"paper": 1.0, "log": 0.5}
 
 
@@ -466,7 +466,7 @@ def train_classifier(data: TrajectorySet, feasibility: np.ndarray, config: Train
     With ``config.restarts`` R > 1, R independent races (seeds ``seed``, ``seed + 1``, ...)
     each train to the end, in ``workdir/restart_r``, and the one with the lowest final
     training loss is kept. Why: at the race a hypothesis that merged two modes can lead
-    every other of its seed (Square, docs/manipulation-measurements.md), though the
+    every other of its seed (Square, history/manipulation-measurements.md), though the
     right grounding ends lower; another seed's race finds it. ``progress`` counts epochs
     over all restarts. Resumed, a one-restart state in ``workdir`` serves as restart 0,
     and restart 0's state as the one-restart training (:func:`_reuse_state`)."""

@@ -31,7 +31,7 @@ FEATURES = (Feature("x", "the point robot's horizontal position"),
 
 
 def nav_train_config() -> TrainConfig:
-    """The training defaults of ``run nav``, for its 4000 replays (docs/nav-measurements.md, "Training, as
+    """The training defaults of ``run nav``, for its 4000 replays (history/nav-measurements.md, "Training, as
     measured"): 2400 updates in 60 epochs of 40 batches (``TrainConfig`` has 6000 for
     1000 trajectories; the boundary probes that follow decide most boundaries, but after 40
     epochs a spill of the goal can outlast them), its race of 400 updates, the success-weight
@@ -68,7 +68,7 @@ class NavDomain(TrajectoryDomain):
     def run_config(seed: int = 0) -> RunConfig:
         """``run nav``'s defaults: 6 demonstrations, 2000 successful and 2000 failing replays
         (trained on without the demonstrations), 250 + 250 held out, and two rounds of boundary probes (as many again each), each
-        followed by fine-tuning (beyond the paper; docs/nav-measurements.md, "Measured")."""
+        followed by fine-tuning (beyond the paper; history/nav-measurements.md, "Measured")."""
         budget = ReplayBudget(successes=2000, failures=2000)
         return RunConfig(seed=seed, demos=6, train_on_demos=False, replays=budget, test=ReplayBudget(successes=250, failures=250),
                          probes=ProbeRounds(rounds=2, training="fine_tune", budget=budget),

@@ -33,7 +33,7 @@ ABLATIONS = ("no_outcome_loss", "no_dynamics", "no_dynamics_state", "no_predicti
 
 
 def manipulation_train_config(push_releases: int = 0) -> TrainConfig:
-    """The training defaults for manipulation (docs/manipulation-measurements.md): the dynamics loss
+    """The training defaults for manipulation (history/manipulation-measurements.md): the dynamics loss
     (lambda_d 15; 10 before replays ended at success, "Replays end when the task is done")
     places the reach/contact boundary that no success label constrains;
     the outcome loss places the modes where letting go succeeds, at weight 3 where the
@@ -42,7 +42,7 @@ def manipulation_train_config(push_releases: int = 0) -> TrainConfig:
     prior on training states keeps unconstrained states in mode 0; a failure may end
     outside the final mode (a dropped object); the race keeps the hypothesis with the
     lowest training loss, dynamics and outcomes included; two restarts, the lower final
-    loss kept, since a race can keep a merged grounding (docs/manipulation-measurements.md,
+    loss kept, since a race can keep a merged grounding (history/manipulation-measurements.md,
     "Restarts"; a third restart kept a shifted grounding on Can 1: "Push releases on by default for Square")."""
     return TrainConfig(epochs=200, race_epochs=30, anneal_epochs=30, batch_size=50, failures_keep_final=False,
                        prior_on_states=True, race_by="loss", restarts=2,

@@ -5,7 +5,7 @@
   on the path succeeds on both sides of a boundary such as "the nut is around the peg";
   letting go while pushed aside succeeds only where something other than the hand holds
   the object in place, so their outcomes tell the outcome loss where a placing mode
-  begins (docs/manipulation-measurements.md, "Push releases").
+  begins (history/manipulation-measurements.md, "Push releases").
 - *Release probes at the grounding's own boundaries* (:func:`plan_release_probes`):
   uniform gripper toggles seldom let go of the object near the step where a mode such as
   "aligned over the peg" begins, so the outcome loss places that boundary from a handful
@@ -13,7 +13,7 @@
   demonstration and, around every mode change that falls where the demonstration holds
   the object, replays releases (``gripper`` toggles) begun a few steps either side; their
   outcomes then tell the next training where letting go starts to succeed
-  (docs/manipulation-measurements.md, "Release probes").
+  (history/manipulation-measurements.md, "Release probes").
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ step (so pauses, like a closing gripper, keep their length), while one perturbat
   gripper toggled at its peak: letting go while the hand is pushed off its path. Beyond
   the paper: it fails wherever only the hand holds the object in place and succeeds where
   something else does (a nut already around its peg), so its outcome changes where such
-  a mode begins, which a release on the path does not show (docs/manipulation-measurements.md);
+  a mode begins, which a release on the path does not show (history/manipulation-measurements.md);
 - ``stop``: the replay halts at a random path point and holds there (an execution cut
   short; whether the task is already done there says where the final mode begins);
 - ``none``: a plain replay.
@@ -41,7 +41,7 @@ GRIPPER_TRAVEL_STEPS = 10  # the command moves the fingers 0.2 per step: fully o
 class ReplayConfig:
     """``kinds``: the mixture replays are drawn from, uniformly (``stop`` is left out by
     default: on Lift it changed accuracy by 0.006, on Can it cost 0.1;
-    docs/manipulation-measurements.md). Distances in metres."""
+    history/manipulation-measurements.md). Distances in metres."""
 
     kinds: tuple[str, ...] = ("detour", "impulse", "gripper", "detour+gripper")
     detour_range: float = 0.2       # Z uniform in a box of this half-width around X (z above the table)
@@ -205,7 +205,7 @@ def replay(sim: ManipulationSim, path: Path, perturbation: Perturbation, config:
     median, up to 188 where the task was done early), steps that a success's feasible
     mode sequence keeps in the final mode. On Square their dynamics (the hand moving on,
     or still, over a placed nut) made the dynamics loss prefer a last mode of their own
-    (docs/manipulation-measurements.md, "Replays end when the task is done")."""
+    (history/manipulation-measurements.md, "Replays end when the task is done")."""
     sim.reset_to(path.start_state)
     tracker = PathTracker(path, perturbation, config)
     recorder = EpisodeRecorder(sim)
@@ -235,7 +235,7 @@ def release_onset(episode: Episode) -> tuple[str, int, int]:
       with the gripper held closed that long, and whose toggle at the push's peak opened
       it. Like any release it begins where the gripper opens, in the state the push led
       to: read at the push's start instead, Can 0 became a shifted grounding
-      (docs/manipulation-measurements.md, "Push releases").
+      (history/manipulation-measurements.md, "Push releases").
 
     Left out: toggles that begin by closing an open gripper, or open one still closing:
     what decides them is where their span ends (a grasp delayed past the moment the

@@ -16,7 +16,7 @@ class ManipulationTask:
     last mode has something other than the hand hold the object (Square's peg): there,
     letting go while pushed aside succeeds only in that mode. On Can and Lift nothing
     holds the object but the hand and the bin or table, and they shift the grounding
-    (docs/manipulation-measurements.md, "Push releases on by default for Square")."""
+    (history/manipulation-measurements.md, "Push releases on by default for Square")."""
 
     name: str
     env_name: str

@@ -1,0 +1,35 @@
+"""The layout's rules, read from the imports: the generic core imports no domain, and no
+domain imports another."""
+
+import ast
+from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parents[1] / "src" / "modeground"
+COMPOSITION_ROOT = {"cli.py", "__main__.py"}  # the command line wires the domains' commands together
+
+
+def imports(path: Path) -> set[str]:
+    """Every module ``path`` imports, at any depth (lazy imports inside functions too)."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found |= {alias.name for alias in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            found |= {node.module} | {f"{node.module}.{alias.name}" for alias in node.names}
+    return found
+
+
+def test_generic_modules_import_no_domain():
+    generic = [p for p in PACKAGE.rglob("*.py") if "domains" not in p.relative_to(PACKAGE).parts
+               and p.name not in COMPOSITION_ROOT]
+    assert len(generic) > 20
+    offenders = {str(p.relative_to(PACKAGE)): sorted(m for m in imports(p) if m.startswith("modeground.domains"))
+                 for p in generic}
+    assert {k: v for k, v in offenders.items() if v} == {}
+
+
+def test_no_domain_imports_another():
+    for domain in ("nav", "robosuite"):
+        others = [f"modeground.domains.{d}" for d in ("nav", "robosuite") if d != domain]
+        for path in (PACKAGE / "domains" / domain).rglob("*.py"):
+            assert not [m for m in imports(path) if m.startswith(tuple(others))], path
