@@ -298,6 +298,13 @@ def _finish_run_config(config, domain, seed: int, *, ablations: Optional[str], e
     return replace(config, **changes)
 
 
+def _run_with_progress(domain, config, out: Path) -> dict:
+    from modeground.run import run
+
+    with _progress("", config.train.total_epochs) as update:
+        return run(domain, config, out, progress=update)
+
+
 def _print_run(results: dict, out: Path, keys: tuple[str, ...], ablation_key: str, suffix: str) -> None:
     summary = {k: results[k] for k in keys if results.get(k) is not None}
     summary.update({f"{k}{suffix}": v[ablation_key] for k, v in results.get("ablations", {}).items()})
@@ -347,7 +354,6 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
 
     from modeground.config import ReplayBudget
     from modeground.domains.nav.generator import generate_task
-    from modeground.run import run
 
     with _user_errors():
         if (task is None) == (modes is None):
@@ -365,8 +371,7 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
                                     restarts=restarts, failure_loss=failure_loss, backend=backend, model=model,
                                     base_url=base_url, demos_file=demos_file, spec=spec, demos=demos,
                                     workers=workers)
-        with _progress("", config.train.total_epochs) as update:
-            results = run(domain, config, out, progress=update)
+        results = _run_with_progress(domain, config, out)
     _print_run(results, out, ("mode_overlap", "mode_miou", "label_accuracy", "train_seconds"), "mode_overlap",
                "_overlap")
 
@@ -399,7 +404,6 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
     from dataclasses import replace
 
     from modeground.domains.robosuite.domain import RobosuiteSettings
-    from modeground.run import run
 
     with _user_errors():
         domain = RobosuiteDomain(RobosuiteSettings.for_task(task, push_releases))
@@ -409,8 +413,7 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
         config = _finish_run_config(config, domain, seed, ablations=ablations, epochs=epochs, hypotheses=hypotheses,
                                     restarts=restarts, backend=backend, model=model, base_url=base_url,
                                     demos_file=demos_file, spec=spec, workers=workers, demos=demos)
-        with _progress("", config.train.total_epochs) as update:
-            results = run(domain, config, out, progress=update)
+        results = _run_with_progress(domain, config, out)
     _print_run(results, out, ("mode_accuracy", "replay_success_fraction"), "mode_accuracy", "_accuracy")
 
 
@@ -436,7 +439,6 @@ def run_domain(name: str = typer.Argument(..., help="a registered domain, or an 
     from dataclasses import replace
 
     from modeground import domains
-    from modeground.run import run
 
     with _user_errors():
         try:
@@ -449,8 +451,7 @@ def run_domain(name: str = typer.Argument(..., help="a registered domain, or an 
         config = _finish_run_config(config, domain, seed, ablations=ablations, epochs=epochs, hypotheses=hypotheses,
                                     restarts=restarts, backend=backend, model=model, base_url=base_url,
                                     demos_file=demos_file, spec=spec, workers=workers, demos=demos)
-        with _progress("", config.train.total_epochs) as update:
-            results = run(domain, config, out, progress=update)
+        results = _run_with_progress(domain, config, out)
     _print_run(results, out, ("mode_accuracy", "label_accuracy"), "mode_accuracy", "_accuracy")
 
 

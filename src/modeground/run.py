@@ -25,10 +25,9 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from modeground import __version__
-from modeground import plots
-from modeground.data import TrajectorySet
+from modeground import __version__, plots
 from modeground.config import ReplayBudget, RunConfig
+from modeground.data import TrajectorySet
 from modeground.domain import Domain
 from modeground.errors import InputError
 from modeground.execute import Executor, chunks, replay_to_file
@@ -362,7 +361,8 @@ def _retrain_rounds(state: RunState) -> None:
     found = TrajectorySet.concatenate(probes) if probes else None
     state.results.update(probes=0 if found is None else len(found),
                          probe_success_fraction=None if found is None else float(found.success.mean()),
-                         probe_seconds=sum(state.log.get(f"probes {r}") or 0.0 for r in range(1, config.probes.rounds + 1)))
+                         probe_seconds=sum(state.log.get(f"probes {r}") or 0.0
+                                           for r in range(1, config.probes.rounds + 1)))
 
 
 def _fine_tune_rounds(state: RunState) -> None:

@@ -67,10 +67,12 @@ class NavDomain(TrajectoryDomain):
     @staticmethod
     def run_config(seed: int = 0) -> RunConfig:
         """``run nav``'s defaults: 6 demonstrations, 2000 successful and 2000 failing replays
-        (trained on without the demonstrations), 250 + 250 held out, and two rounds of boundary probes (as many again each), each
-        followed by fine-tuning (beyond the paper; history/nav-measurements.md, "Measured")."""
+        (trained on without the demonstrations), 250 + 250 held out, and two rounds of
+        boundary probes (as many again each), each followed by fine-tuning (beyond the
+        paper; history/nav-measurements.md, "Measured")."""
         budget = ReplayBudget(successes=2000, failures=2000)
-        return RunConfig(seed=seed, demos=6, train_on_demos=False, replays=budget, test=ReplayBudget(successes=250, failures=250),
+        return RunConfig(seed=seed, demos=6, train_on_demos=False, replays=budget,
+                         test=ReplayBudget(successes=250, failures=250),
                          probes=ProbeRounds(rounds=2, training="fine_tune", budget=budget),
                          train=replace(nav_train_config(), seed=seed))
 
@@ -155,7 +157,8 @@ class NavGroundTruth(GroundTruth):
     def metrics(self, predict) -> dict[str, float]:
         _, _, grid = self.task.grid()
         predicted, truth = predict(grid), self.task.true_modes(grid)
-        return {"mode_overlap": mode_overlap(predicted, truth), "mode_miou": mode_miou(predicted, truth, self.num_modes)}
+        return {"mode_overlap": mode_overlap(predicted, truth),
+                "mode_miou": mode_miou(predicted, truth, self.num_modes)}
 
     def plots(self, out: Path, demos: TrajectorySet, predictions, metrics, replays: TrajectorySet) -> None:
         from modeground.domains.nav import plots
