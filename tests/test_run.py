@@ -72,6 +72,9 @@ def test_a_folder_made_with_other_settings_is_refused_naming_the_setting(tmp_pat
     del saved["train"]["restarts"]  # a setting added since the folder was made counts at its default
     (tmp_path / "config.json").write_text(json.dumps(saved))
     assert run(domain, replace(config, ablations=("kmeans",)), tmp_path)["ablations"]["kmeans"]["mode_overlap"] > 0
+    with_policies = NavDomain(domain.task, replace(domain.config, policies=True, policy=replace(
+        domain.config.policy, episodes=5, seeds=1)))  # evaluated after training: the folder is taken
+    assert run(with_policies, config, tmp_path)["policies"]["bc"]["episodes"] == 5
 
 
 def test_named_streams_differ_and_repeat():

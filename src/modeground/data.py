@@ -1,4 +1,4 @@
-"""Trajectory sets: states with success labels, the `.npz` trajectory file of DESIGN.md."""
+"""Trajectory sets: states with success labels, the `.npz` trajectory file (the README's 'File formats')."""
 
 from __future__ import annotations
 

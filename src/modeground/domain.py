@@ -85,6 +85,7 @@ class Domain(ABC):
     perturbations: tuple[str, ...] = ()       # the kinds of counterfactual perturbation it replays
     record_suffix: str = ".npz"               # the file type of save_records/load_records
     ablations: tuple[str, ...] = ALL_ABLATIONS  # what '--ablations all' trains beside GLiDE
+    evaluation_settings: tuple[str, ...] = ()  # keys of settings() a rerun may change: they act after training
 
     @property
     def feature_names(self) -> tuple[str, ...]:

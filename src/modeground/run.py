@@ -170,8 +170,9 @@ def check_run_folder(out: Path, domain: Domain, config: RunConfig, spec: TaskSpe
                          "cannot be checked; use another '--out'", str(out))
     now = run_settings(domain, config)
     saved = with_defaults(saved, now)
+    unchecked = (*UNCHECKED_SETTINGS, *(f"domain_settings.{k}" for k in domain.evaluation_settings))
     for key, (was, new) in _differences(saved, now):
-        if key.split(".")[0] not in UNCHECKED_SETTINGS:
+        if not any(key == u or key.startswith(f"{u}.") for u in unchecked):
             raise InputError(f"the run here was made with the setting '{key}' = {json.dumps(was)}, not "
                              f"{json.dumps(new)}; rerun with the same settings or use another '--out'", str(out))
     if (out / "spec.json").is_file() and TaskSpec.load(out / "spec.json").to_dict() != spec.to_dict():

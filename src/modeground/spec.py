@@ -96,7 +96,7 @@ class TaskSpec:
         """A linear chain with ``count`` fewer modes: the paper's wrong-feasibility ablation."""
         return TaskSpec.chain(self.num_modes - count, allow_reversal=self.allow_reversal, task=self.task)
 
-    # --- file I/O (the task spec contract of DESIGN.md) ---------------------------------
+    # --- file I/O (the task spec file of the README's 'File formats') ------------------
 
     def to_dict(self) -> dict:
         return {
