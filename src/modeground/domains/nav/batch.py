@@ -103,7 +103,7 @@ class NavBatch:
 
     RUNNING, SUCCESS, INVALID, TIMEOUT = 0, 1, 2, 3
 
-    def __init__(self, task: PolygonTask, draws: EpisodeDraws, perturb: bool = False, max_steps: int = 1500,
+    def __init__(self, task: PolygonTask, draws: EpisodeDraws, perturb: bool, max_steps: int,
                  perturbation: PerturbationConfig = PerturbationConfig()):
         self.task, self.max_steps, self.space = task, max_steps, step_space(task)
         self.allowed = allowed_transitions(task.num_modes)
