@@ -53,7 +53,7 @@ def generated(args) -> None:
             rows.append({"modes": modes, "seed": seed, "mode_overlap": res["mode_overlap"], "mode_miou": res["mode_miou"],
                          "label_accuracy": res["label_accuracy"], "train_seconds": res["train_seconds"],
                          "refine_seconds": res.get("refine_seconds", 0.0), "run_seconds": wall,
-                         "peak_memory_mb": res["peak_memory_mb"]})
+                         "peak_memory_mb": res["peak_memory_mb"], "oracle_calls": res.get("oracle_calls")})
             write_json_atomic(args.out, rows)
             print(json.dumps(rows[-1]), flush=True)
     for modes in args.modes:

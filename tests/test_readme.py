@@ -37,7 +37,7 @@ def test_every_python_block_runs_as_a_script(tmp_path):
         outputs.append((block, done.stdout.strip()))
     corridor = next(out for block, out in outputs if "class Corridor" in block)
     printed, shown = (json.loads(text.replace("'", '"')) for text in (corridor, shown_after("Saved as `corridor.py`")))
-    assert printed["oracle_calls"] == shown["oracle_calls"] == 2000
+    assert printed["oracle_calls"] == shown["oracle_calls"] == 4000  # 2000 for training, 2000 held out
     assert abs(printed["mode_accuracy"] - shown["mode_accuracy"]) < 0.02 and printed["mode_accuracy"] > 0.9
     # the own-domain example's module works from the command line by its import path
     (tmp_path / "spec.json").write_text(json.dumps({"modes": [{"name": "fetch_key"}, {"name": "carry_key"},

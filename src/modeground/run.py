@@ -129,6 +129,7 @@ def run(domain: Domain, config: RunConfig, out: str | Path, progress: Progress |
     methods = _ablations(state)
     _evaluate(state, methods)
     state.results.update(domain.extra_results(state))
+    state.results["oracle_calls"] = sum(stage.get("oracle_calls", 0) for stage in state.log.stages.values())
     state.results["peak_memory_mb"] = peak_memory_mb()
     write_json_atomic(out / "results.json", state.results)
     return state.results
@@ -212,8 +213,7 @@ def _replays(state: RunState) -> TrajectorySet:
     trained = TrajectorySet.concatenate([domain.trajectories(demos), data]) if config.train_on_demos else data
     state.results.update(replays=len(data), replay_success_fraction=float(data.success.mean()),
                          replay_steps=int(data.lengths.sum()), demos=len(domain.trajectories(demos)),
-                         demo_seconds=state.log.get("demos"), replay_seconds=state.log.get("replays"),
-                         oracle_calls=state.log.get("replays", "oracle_calls"))
+                         demo_seconds=state.log.get("demos"), replay_seconds=state.log.get("replays"))
     if config.replays.count is None:
         state.results["raw_success_fraction"] = state.log.get("replays", "raw_success_fraction")
     return trained

@@ -169,7 +169,7 @@ def test_run_robosuite_end_to_end_and_rerun(tmp_path):
     assert 0.0 <= results["mode_accuracy"] <= 1.0
     assert set(results["ablations"]) == set(ABLATIONS)
     assert results["replays"] == 4 and results["demos"] == 2 and results["push_releases"] == 2
-    assert results["oracle_calls"] == 4 and results["domain"] == "robosuite" and results["task"] == "lift"
+    assert results["oracle_calls"] == 6 and results["domain"] == "robosuite" and results["task"] == "lift"
     for name in ("demos.hdf5", "replays.hdf5", "spec.json", "segmentation.png", "model/model.safetensors"):
         assert (tmp_path / "run" / name).is_file(), name
     training_states = lambda: {p: p.read_bytes() for p in (tmp_path / "run" / "model").rglob("train_state.json")}
