@@ -29,7 +29,6 @@ import numpy as np
 
 from modeground.data import TrajectorySet
 from modeground.errors import InputError
-from modeground.grounding.ablations import ALL_ABLATIONS
 from modeground.grounding.train import TrainConfig
 from modeground.spec import TaskSpec
 
@@ -84,7 +83,8 @@ class Domain(ABC):
     features: tuple[Feature, ...] = ()        # every feature a state holds, in column order
     perturbations: tuple[str, ...] = ()       # the kinds of counterfactual perturbation it replays
     record_suffix: str = ".npz"               # the file type of save_records/load_records
-    ablations: tuple[str, ...] = ALL_ABLATIONS  # what '--ablations all' trains beside GLiDE
+    # what '--ablations all' trains beside GLiDE: by default the paper's Fig. 4 c-e and k-means
+    ablations: tuple[str, ...] = ("no_counterfactual", "wrong_feasibility", "no_prediction_losses", "kmeans")
     evaluation_settings: tuple[str, ...] = ()  # keys of settings() a rerun may change: they act after training
 
     @property

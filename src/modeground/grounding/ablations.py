@@ -1,5 +1,6 @@
-"""The paper's ablations as changes to the data, the spec or the loss weights: Fig. 4 c-e
-for 2D navigation (``ABLATIONS``), Table 2 for manipulation (``MANIPULATION_ABLATIONS``)."""
+"""The paper's ablations as changes to the data, the spec or the loss weights (Fig. 4 c-e,
+Table 2) and the k-means baseline; a domain says which of them it runs by default
+(``Domain.ablations``)."""
 
 from __future__ import annotations
 
@@ -10,10 +11,8 @@ from modeground.errors import InputError
 from modeground.grounding.train import TrainConfig
 from modeground.spec import TaskSpec
 
-ABLATIONS = ("no_counterfactual", "wrong_feasibility", "no_prediction_losses", "kmeans")
-MANIPULATION_ABLATIONS = ("no_outcome_loss", "no_dynamics", "no_dynamics_state", "no_prediction_losses",
-                          "no_feature_selection", "kmeans")
-ALL_ABLATIONS = tuple(dict.fromkeys(ABLATIONS + MANIPULATION_ABLATIONS))
+ALL_ABLATIONS = ("no_counterfactual", "wrong_feasibility", "no_prediction_losses", "no_outcome_loss", "no_dynamics",
+                 "no_dynamics_state", "no_feature_selection", "kmeans")
 
 
 def check_ablation(name: str | None) -> None:

@@ -58,7 +58,6 @@ class NavDomain(TrajectoryDomain):
     name = "nav"
     features = FEATURES
     perturbations = KINDS
-    ablations = ("no_counterfactual", "wrong_feasibility", "no_prediction_losses", "kmeans")  # Fig. 4 c-e
     evaluation_settings = ("policies", "policy")
 
     def __init__(self, task: PolygonTask, settings: NavSettings = NavSettings()):
