@@ -1,0 +1,145 @@
+"""What every ``modeground`` command shares: one-sentence errors, progress bars, the
+training and run options, and the one JSON line a run prints. The domains' own commands
+(``domains/<name>/commands.py``) are built from these."""
+
+from __future__ import annotations
+
+import json
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from modeground.config import RunConfig
+from modeground.errors import InputError, LLMError
+
+LOOP_RUN = RunConfig()  # the run loop's defaults, which the options show
+console = Console(stderr=True)
+
+
+@contextmanager
+def user_errors():
+    try:
+        yield
+    except InputError as err:
+        console.print(f"[red]error:[/red] {err}", highlight=False, soft_wrap=True)
+        raise typer.Exit(2)
+    except LLMError as err:
+        console.print(f"[red]error:[/red] {err}", highlight=False, soft_wrap=True)
+        raise typer.Exit(1)
+
+
+@contextmanager
+def progress_bar(description: str, total: int):
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+               TextColumn("{task.fields[note]}"))
+    with Progress(*columns, console=console, transient=False, disable=not console.is_terminal) as bar:
+        tasks: dict[str, int] = {}
+
+        def update(name: str, done: int, total_: int = total, note: str = "") -> None:
+            if name not in tasks:
+                tasks[name] = bar.add_task(f"{description} {name}".strip(), total=total_, note="")
+            bar.update(tasks[name], completed=done, note=note)
+
+        yield update
+
+
+RESTARTS_HELP = ("independent races (seeds seed, seed+1, ...) trained to the end; the lowest final training loss is "
+                 "kept (default 1; run robosuite: 2)")
+
+
+FAILURE_LOSS_HELP = ("L_fail: 'paper' (clipped at -1, weight 1) or 'log' (max(0, -log E), weight 0.5; "
+                      "history/nav-measurements.md)")
+
+
+BACKEND_HELP = "recorded | openai (any OpenAI-compatible endpoint) | anthropic"
+
+
+MODEL_HELP = "model name (default: gpt-4o for openai, claude-sonnet-4-5 for anthropic)"
+
+
+BASE_URL_HELP = "endpoint URL, e.g. http://localhost:11434/v1 (Ollama) or http://localhost:8000/v1 (vLLM)"
+
+
+ABLATIONS_HELP = "methods trained beside GLiDE: all, none, or names comma separated"
+
+
+DEMOS_FILE_HELP = "demonstrations from a file instead of scripted ones"
+
+
+SPEC_HELP = "a task spec file to use instead of asking the LLM"
+
+
+def train_config(seed: int, epochs: Optional[int], hypotheses: Optional[int], base=None,
+                  failure_loss: Optional[str] = None, restarts: Optional[int] = None):
+    """``base`` (default: ``TrainConfig()``, what ``modeground train`` uses) with the command's overrides."""
+    from dataclasses import replace
+
+    from modeground.grounding.train import FAILURE_LOSSES, TrainConfig, with_failure_loss
+
+    config = replace(base or TrainConfig(), seed=seed)
+    if failure_loss is not None:
+        if failure_loss not in FAILURE_LOSSES:
+            raise InputError(f"option '--failure-loss' is {failure_loss!r}; expected one of "
+                             f"{', '.join(FAILURE_LOSSES)}")
+        config = with_failure_loss(config, failure_loss)
+    if epochs is not None:
+        config = replace(config, epochs=epochs, race_epochs=min(config.race_epochs, epochs))
+    if hypotheses is not None:
+        config = replace(config, hypotheses=hypotheses)
+    if restarts is not None:
+        config = replace(config, restarts=restarts)
+    return config
+
+
+def ablation_names(value: Optional[str], domain) -> tuple[str, ...]:
+    """``--ablations``: None keeps ``default``; 'all' is the domain's list."""
+    from modeground.grounding.ablations import check_ablation
+
+    if value in ("all", "none"):
+        return tuple(domain.ablations) if value == "all" else ()
+    names = tuple(n.strip() for n in value.split(",") if n.strip())
+    for name in names:
+        try:
+            check_ablation(name)
+        except InputError:
+            raise InputError(f"option '--ablations' names {name!r}; expected all, none, or names among "
+                             f"{', '.join(domain.ablations)}") from None
+    return names
+
+
+def finish_run_config(config, domain, seed: int, *, ablations: Optional[str], epochs, hypotheses, restarts,
+                       failure_loss=None, backend: str, model, base_url, demos_file, spec, workers=None, demos=None):
+    """The domain's defaults (``config``) with the options a user gave."""
+    from dataclasses import replace
+
+    from modeground.llm.planner import LLMConfig
+
+    changes = {"train": train_config(seed, epochs, hypotheses, config.train, failure_loss, restarts),
+               "llm": LLMConfig(backend=backend, model=model, base_url=base_url),
+               "demos_file": str(demos_file) if demos_file else None, "spec_file": str(spec) if spec else None}
+    if ablations is not None:
+        changes["ablations"] = ablation_names(ablations, domain)
+    if workers is not None:
+        changes["workers"] = workers
+    if demos is not None:
+        changes["demos"] = demos
+    return replace(config, **changes)
+
+
+def run_with_progress(domain, config, out: Path) -> dict:
+    from modeground.run import run
+
+    with progress_bar("", config.train.total_epochs) as update:
+        return run(domain, config, out, progress=update)
+
+
+def print_run(results: dict, out: Path, keys: tuple[str, ...], ablation_key: str, suffix: str) -> None:
+    summary = {k: results[k] for k in keys if results.get(k) is not None}
+    summary.update({f"{k}{suffix}": v[ablation_key] for k, v in results.get("ablations", {}).items()})
+    for name, block in results.get("policies", {}).items():
+        summary.update({f"{name}_success": block["success"], f"{name}_success_perturbed": block["success_perturbed"]})
+    print(json.dumps({k: round(v, 4) for k, v in summary.items()} | {"out": str(out)}))

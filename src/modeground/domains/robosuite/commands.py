@@ -1,0 +1,69 @@
+"""``modeground run robosuite`` (registered on the ``modeground`` command by :func:`register`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from modeground.cli_support import (
+    ABLATIONS_HELP,
+    BACKEND_HELP,
+    BASE_URL_HELP,
+    DEMOS_FILE_HELP,
+    MODEL_HELP,
+    RESTARTS_HELP,
+    SPEC_HELP,
+    finish_run_config,
+    print_run,
+    run_with_progress,
+    user_errors,
+)
+from modeground.domains.robosuite.domain import RobosuiteDomain
+
+ROBOSUITE_RUN = RobosuiteDomain.run_config("lift")  # the defaults the options show
+
+
+def register(run_app: typer.Typer) -> None:
+    run_app.command("robosuite")(run_robosuite)
+
+
+def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), seed: int = typer.Option(0),
+                  demos: Optional[int] = typer.Option(None, min=1, help="scripted demonstrations (default "
+                                                      f"{ROBOSUITE_RUN.demos})"),
+                  demos_file: Optional[Path] = typer.Option(None, help=DEMOS_FILE_HELP + " (robomimic low-dim "
+                                                            "HDF5; robomimic's own files are read too)"),
+                  replays: Optional[int] = typer.Option(None, min=1, help="perturbed replays, labelled by the "
+                                                        f"simulator (default {ROBOSUITE_RUN.replays.count})"),
+                  workers: Optional[int] = typer.Option(None, min=1, help="simulator processes for the replays "
+                                                        f"(default {ROBOSUITE_RUN.workers})"),
+                  push_releases: Optional[int] = typer.Option(None, min=0, help="push+release replays per "
+                                                              "demonstration, begun in the last 30 steps of its "
+                                                              "hold (default: the task's, 8 for square, else 0)"),
+                  probe_rounds: int = typer.Option(0, min=0, help="rounds of release probes at a trained "
+                                                   "classifier's mode boundaries before the final training"),
+                  ablations: Optional[str] = typer.Option(None, help=ABLATIONS_HELP + " (default all)"),
+                  epochs: Optional[int] = typer.Option(None, min=1), hypotheses: Optional[int] = typer.Option(None, min=1),
+                  restarts: Optional[int] = typer.Option(None, min=1, help=RESTARTS_HELP),
+                  spec: Optional[Path] = typer.Option(None, help=SPEC_HELP),
+                  backend: str = typer.Option("recorded", help="who writes the plan: " + BACKEND_HELP),
+                  model: Optional[str] = typer.Option(None, help=MODEL_HELP),
+                  base_url: Optional[str] = typer.Option(None, help=BASE_URL_HELP),
+                  out: Path = typer.Option(..., help="run directory (a rerun with the same settings continues it)")) -> None:
+    """Manipulation grounding (Table 2): demos, replays in MuJoCo, training with the dynamics loss,
+    ablations, mode accuracy against the appendix rules, plots. Needs the [robosuite] extra."""
+    from dataclasses import replace
+
+    from modeground.domains.robosuite.domain import RobosuiteSettings
+
+    with user_errors():
+        domain = RobosuiteDomain(RobosuiteSettings.for_task(task, push_releases))
+        config = RobosuiteDomain.run_config(task, seed, push_releases)
+        config = replace(config, replays=replace(config.replays, count=replays or config.replays.count),
+                         probes=replace(config.probes, rounds=probe_rounds))
+        config = finish_run_config(config, domain, seed, ablations=ablations, epochs=epochs, hypotheses=hypotheses,
+                                    restarts=restarts, backend=backend, model=model, base_url=base_url,
+                                    demos_file=demos_file, spec=spec, workers=workers, demos=demos)
+        results = run_with_progress(domain, config, out)
+    print_run(results, out, ("mode_accuracy", "replay_success_fraction"), "mode_accuracy", "_accuracy")
