@@ -9,18 +9,19 @@ in what they do.
 from __future__ import annotations
 
 import time
-from pathlib import Path
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from modeground.domains.nav.task import PolygonTask
 from modeground.domains.nav.batch import EpisodeDraws, PerturbationConfig, step_space
+from modeground.domains.nav.rollout import RolloutResult, rollout
+from modeground.domains.nav.task import PolygonTask
+from modeground.policies import Policy
 from modeground.policies.bc import BCConfig, BCPolicy
 from modeground.policies.mode_bc import ModeBCConfig, ModeBCPolicy
 from modeground.policies.planner import PlannerConfig, PlanningPolicy
-from modeground.domains.nav.rollout import Policy, RolloutResult, rollout
 from modeground.spec import TaskSpec
 
 METHODS = ("bc", "glide_bc", "glide_planning")

@@ -3,23 +3,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 
-from modeground.domains.nav.task import PolygonTask
 from modeground.domains.nav.batch import EpisodeDraws, NavBatch, PerturbationConfig
+from modeground.domains.nav.task import PolygonTask
+from modeground.policies import Policy
 from modeground.policies.monitor import Failure
-
-
-class Policy(Protocol):
-    name: str
-
-    def reset(self, members: np.ndarray, states: np.ndarray) -> None:
-        """New episodes from ``states: (E, 2)``; episode e uses training seed ``members[e]``."""
-
-    def act(self, index: np.ndarray, states: np.ndarray) -> np.ndarray:
-        """Actions ``(M, 2)`` for the running episodes ``index`` at ``states: (M, 2)``."""
 
 
 @dataclass
