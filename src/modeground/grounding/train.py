@@ -49,6 +49,9 @@ from modeground.io import atomic_path, json_form, with_defaults, write_json_atom
 from modeground.nn import pick_device
 
 
+EVAL_CHUNK = 1000  # trajectories per forward pass when the whole training set is evaluated
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     hidden: tuple[int, ...] = (64, 64)
@@ -345,9 +348,9 @@ class Trainer:
         """Every loss term on the whole training set, per hypothesis."""
         out: dict[str, list] = {}
         n = len(self.data)
-        for start in range(0, n, 1000):
-            terms = self._losses(self.config.weights, slice(start, start + 1000))
-            share = (min(start + 1000, n) - start) / n
+        for start in range(0, n, EVAL_CHUNK):
+            terms = self._losses(self.config.weights, slice(start, start + EVAL_CHUNK))
+            share = (min(start + EVAL_CHUNK, n) - start) / n
             for key, value in terms.items():
                 out.setdefault(key, []).append(value.cpu().numpy() * share)
         total = {k: np.sum(v, axis=0) for k, v in out.items()}
@@ -368,10 +371,11 @@ class Trainer:
         lengths = self.data.lengths.cpu().numpy()
         labels = self.data.success.cpu().numpy()
         correct = np.zeros(self.model.config.heads)
-        for start in range(0, len(self.data), 1000):
-            modes = self.data.log_beliefs(self.model, slice(start, start + 1000)).argmax(-1).cpu().numpy()
+        for start in range(0, len(self.data), EVAL_CHUNK):
+            rows = slice(start, start + EVAL_CHUNK)
+            modes = self.data.log_beliefs(self.model, rows).argmax(-1).cpu().numpy()
             for h in range(len(correct)):
-                hit = predicted_success(modes[h], feasibility, lengths[start:start + 1000]) == labels[start:start + 1000]
+                hit = predicted_success(modes[h], feasibility, lengths[rows]) == labels[rows]
                 correct[h] += hit.sum()
         return correct / len(labels)
 
