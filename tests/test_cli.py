@@ -4,6 +4,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from modeground.cli import app
@@ -64,6 +65,7 @@ def test_train_failure_loss_option(tmp_path):
     assert [r["seed"] for r in summary["restarts"]] == [0, 1] and summary["kept_restart"] in (0, 1)
 
 
+@pytest.mark.slow
 def test_run_nav_writes_results_and_plots(tmp_path):
     out = tmp_path / "run"
     result = run("run", "nav", "--modes", 3, "--seed", 2, "--n-success", 300, "--n-fail", 300, "--epochs", 6,
@@ -207,6 +209,7 @@ def test_plan_rejects_bad_options_and_writes_nothing(tmp_path):
         assert "Traceback" not in result.output and not out.exists()
 
 
+@pytest.mark.slow
 def test_rollout_command(tmp_path):
     out = tmp_path / "run"
     assert run("run", "nav", "--modes", 3, "--seed", 1, "--n-success", 500, "--n-fail", 500, "--epochs", 30,
