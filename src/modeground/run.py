@@ -209,10 +209,10 @@ def _replays(state: RunState) -> TrajectorySet:
     domain, demos, config = state.domain, state.demos, state.config
     records = collect(state, "replays", lambda n, rng: domain.draw_replays(demos, n, rng), config.replays,
                       stream(config.seed, "replays"), state.out / f"replays{domain.record_suffix}")
-    data = domain.trajectories(records)
-    trained = TrajectorySet.concatenate([domain.trajectories(demos), data]) if config.train_on_demos else data
+    data, demo_set = domain.trajectories(records), domain.trajectories(demos)
+    trained = TrajectorySet.concatenate([demo_set, data]) if config.train_on_demos else data
     state.results.update(replays=len(data), replay_success_fraction=float(data.success.mean()),
-                         replay_steps=int(data.lengths.sum()), demos=len(domain.trajectories(demos)),
+                         replay_steps=int(data.lengths.sum()), demos=len(demo_set),
                          demo_seconds=state.log.get("demos"), replay_seconds=state.log.get("replays"))
     if config.replays.count is None:
         state.results["raw_success_fraction"] = state.log.get("replays", "raw_success_fraction")

@@ -97,7 +97,7 @@ class RobosuiteDomain(Domain):
         self.description = self.task.description
         self.features = tuple(Feature(name, describe(name, self.task), width) for name, width in self.task.features)
         self._sim = None
-        self._paths: tuple[int, list[ReplayPath]] | None = None
+        self._paths: tuple[list[Episode], list[ReplayPath]] | None = None
 
     def __getstate__(self) -> dict:  # a worker process makes its own simulator
         return {**self.__dict__, "_sim": None, "_paths": None}
@@ -156,8 +156,8 @@ class RobosuiteDomain(Domain):
 
     def paths(self, demos: list[Episode]) -> list[ReplayPath]:
         """The demonstrations' end-effector paths (kept for the last demonstrations asked)."""
-        if self._paths is None or self._paths[0] != id(demos):
-            self._paths = (id(demos), [ReplayPath.of(self.task, d) for d in demos])
+        if self._paths is None or self._paths[0] is not demos:  # held, so no other list can take its id
+            self._paths = (demos, [ReplayPath.of(self.task, d) for d in demos])
         return self._paths[1]
 
     def draw_replays(self, demos, count: int, rng: np.random.Generator) -> list:
