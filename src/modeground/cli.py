@@ -13,13 +13,19 @@ from rich.console import Console
 from modeground.cli_support import (
     ABLATIONS_HELP,
     BACKEND_HELP,
+    BACKEND_OPTION,
     BASE_URL_HELP,
+    BASE_URL_OPTION,
     DEMOS_FILE_HELP,
+    EPOCHS_OPTION,
     FAILURE_LOSS_HELP,
+    HYPOTHESES_OPTION,
     LOOP_RUN,
     MODEL_HELP,
-    RESTARTS_HELP,
-    SPEC_HELP,
+    MODEL_OPTION,
+    RESTARTS_OPTION,
+    RUN_OUT_OPTION,
+    SPEC_OPTION,
     console,
     finish_run_config,
     print_run,
@@ -51,7 +57,7 @@ def train(task: Optional[Path] = typer.Option(None, help="nav task file; the spe
           epochs: Optional[int] = typer.Option(None, min=1, help=f"training epochs (default {LOOP_RUN.train.epochs})"),
           hypotheses: Optional[int] = typer.Option(None, min=1, help="hypotheses raced at the start "
                                                    f"(default {LOOP_RUN.train.hypotheses})"),
-          restarts: Optional[int] = typer.Option(None, min=1, help=RESTARTS_HELP),
+          restarts: Optional[int] = RESTARTS_OPTION,
           failure_loss: str = typer.Option("paper", help=FAILURE_LOSS_HELP),
           resume: bool = typer.Option(False, help="continue an interrupted run in --out"),
           out: Path = typer.Option(..., help="model directory to write")) -> None:
@@ -138,13 +144,13 @@ def run_domain(name: str = typer.Argument(..., help="a registered domain, or an 
                workers: Optional[int] = typer.Option(None, min=1, help="replay processes "
                                                      f"(default {LOOP_RUN.workers})"),
                ablations: Optional[str] = typer.Option(None, help=ABLATIONS_HELP + " (default none)"),
-               epochs: Optional[int] = typer.Option(None, min=1), hypotheses: Optional[int] = typer.Option(None, min=1),
-               restarts: Optional[int] = typer.Option(None, min=1, help=RESTARTS_HELP),
-               spec: Optional[Path] = typer.Option(None, help=SPEC_HELP),
-               backend: str = typer.Option("recorded", help="who writes the plan: " + BACKEND_HELP),
-               model: Optional[str] = typer.Option(None, help=MODEL_HELP),
-               base_url: Optional[str] = typer.Option(None, help=BASE_URL_HELP),
-               out: Path = typer.Option(..., help="run directory (a rerun with the same settings continues)")) -> None:
+               epochs: Optional[int] = EPOCHS_OPTION, hypotheses: Optional[int] = HYPOTHESES_OPTION,
+               restarts: Optional[int] = RESTARTS_OPTION,
+               spec: Optional[Path] = SPEC_OPTION,
+               backend: str = BACKEND_OPTION,
+               model: Optional[str] = MODEL_OPTION,
+               base_url: Optional[str] = BASE_URL_OPTION,
+               out: Path = RUN_OUT_OPTION) -> None:
     """Any domain through the one run loop, with the loop's defaults and the domain's training settings."""
     from dataclasses import replace
 

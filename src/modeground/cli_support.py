@@ -143,3 +143,14 @@ def print_run(results: dict, out: Path, keys: tuple[str, ...], ablation_key: str
     for name, block in results.get("policies", {}).items():
         summary.update({f"{name}_success": block["success"], f"{name}_success_perturbed": block["success_perturbed"]})
     print(json.dumps({k: round(v, 4) for k, v in summary.items()} | {"out": str(out)}))
+
+
+# options every run command takes, declared once (typer reads them as parameter defaults)
+EPOCHS_OPTION = typer.Option(None, min=1)
+HYPOTHESES_OPTION = typer.Option(None, min=1)
+RESTARTS_OPTION = typer.Option(None, min=1, help=RESTARTS_HELP)
+SPEC_OPTION = typer.Option(None, help=SPEC_HELP)
+BACKEND_OPTION = typer.Option("recorded", help="who writes the plan: " + BACKEND_HELP)
+MODEL_OPTION = typer.Option(None, help=MODEL_HELP)
+BASE_URL_OPTION = typer.Option(None, help=BASE_URL_HELP)
+RUN_OUT_OPTION = typer.Option(..., help="run directory (a rerun with the same settings continues it)")

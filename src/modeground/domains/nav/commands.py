@@ -11,13 +11,16 @@ import typer
 
 from modeground.cli_support import (
     ABLATIONS_HELP,
-    BACKEND_HELP,
-    BASE_URL_HELP,
+    BACKEND_OPTION,
+    BASE_URL_OPTION,
     DEMOS_FILE_HELP,
+    EPOCHS_OPTION,
     FAILURE_LOSS_HELP,
-    MODEL_HELP,
-    RESTARTS_HELP,
-    SPEC_HELP,
+    HYPOTHESES_OPTION,
+    MODEL_OPTION,
+    RESTARTS_OPTION,
+    RUN_OUT_OPTION,
+    SPEC_OPTION,
     console,
     finish_run_config,
     print_run,
@@ -145,18 +148,18 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
                                                     f"(default {NAV_RUN.replays.successes})"),
             n_fail: Optional[int] = typer.Option(None, min=1, help="failing training replays "
                                                  f"(default {NAV_RUN.replays.failures})"),
-            epochs: Optional[int] = typer.Option(None, min=1), hypotheses: Optional[int] = typer.Option(None, min=1),
-            restarts: Optional[int] = typer.Option(None, min=1, help=RESTARTS_HELP),
+            epochs: Optional[int] = EPOCHS_OPTION, hypotheses: Optional[int] = HYPOTHESES_OPTION,
+            restarts: Optional[int] = RESTARTS_OPTION,
             failure_loss: str = typer.Option("log", help=FAILURE_LOSS_HELP),
             refine_rounds: Optional[int] = typer.Option(None, min=0, help="rounds of probes of the learned boundaries, "
                                                         "each followed by fine-tuning (beyond the paper; 0: the "
                                                         f"paper's single round; default "
                                                         f"{NAV_RUN.probes.rounds})"),
-            spec: Optional[Path] = typer.Option(None, help=SPEC_HELP),
-            backend: str = typer.Option("recorded", help="who writes the plan: " + BACKEND_HELP),
-            model: Optional[str] = typer.Option(None, help=MODEL_HELP),
-            base_url: Optional[str] = typer.Option(None, help=BASE_URL_HELP),
-            out: Path = typer.Option(..., help="run directory (a rerun with the same settings continues it)")) -> None:
+            spec: Optional[Path] = SPEC_OPTION,
+            backend: str = BACKEND_OPTION,
+            model: Optional[str] = MODEL_OPTION,
+            base_url: Optional[str] = BASE_URL_OPTION,
+            out: Path = RUN_OUT_OPTION) -> None:
     """The whole 2D loop: task, demos, perturbations, training, evaluation, plots."""
     from dataclasses import replace
 

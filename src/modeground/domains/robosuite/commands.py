@@ -9,12 +9,15 @@ import typer
 
 from modeground.cli_support import (
     ABLATIONS_HELP,
-    BACKEND_HELP,
-    BASE_URL_HELP,
+    BACKEND_OPTION,
+    BASE_URL_OPTION,
     DEMOS_FILE_HELP,
-    MODEL_HELP,
-    RESTARTS_HELP,
-    SPEC_HELP,
+    EPOCHS_OPTION,
+    HYPOTHESES_OPTION,
+    MODEL_OPTION,
+    RESTARTS_OPTION,
+    RUN_OUT_OPTION,
+    SPEC_OPTION,
     finish_run_config,
     print_run,
     run_with_progress,
@@ -44,13 +47,13 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
                   probe_rounds: int = typer.Option(0, min=0, help="rounds of release probes at a trained "
                                                    "classifier's mode boundaries before the final training"),
                   ablations: Optional[str] = typer.Option(None, help=ABLATIONS_HELP + " (default all)"),
-                  epochs: Optional[int] = typer.Option(None, min=1), hypotheses: Optional[int] = typer.Option(None, min=1),
-                  restarts: Optional[int] = typer.Option(None, min=1, help=RESTARTS_HELP),
-                  spec: Optional[Path] = typer.Option(None, help=SPEC_HELP),
-                  backend: str = typer.Option("recorded", help="who writes the plan: " + BACKEND_HELP),
-                  model: Optional[str] = typer.Option(None, help=MODEL_HELP),
-                  base_url: Optional[str] = typer.Option(None, help=BASE_URL_HELP),
-                  out: Path = typer.Option(..., help="run directory (a rerun with the same settings continues it)")) -> None:
+                  epochs: Optional[int] = EPOCHS_OPTION, hypotheses: Optional[int] = HYPOTHESES_OPTION,
+                  restarts: Optional[int] = RESTARTS_OPTION,
+                  spec: Optional[Path] = SPEC_OPTION,
+                  backend: str = BACKEND_OPTION,
+                  model: Optional[str] = MODEL_OPTION,
+                  base_url: Optional[str] = BASE_URL_OPTION,
+                  out: Path = RUN_OUT_OPTION) -> None:
     """Manipulation grounding (Table 2): demos, replays in MuJoCo, training with the dynamics loss,
     ablations, mode accuracy against the appendix rules, plots. Needs the [robosuite] extra."""
     from dataclasses import replace
