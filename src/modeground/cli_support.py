@@ -141,7 +141,9 @@ def print_run(results: dict, out: Path, keys: tuple[str, ...], ablation_key: str
     summary = {k: results[k] for k in keys if results.get(k) is not None}
     summary.update({f"{k}{suffix}": v[ablation_key] for k, v in results.get("ablations", {}).items()})
     for name, block in results.get("policies", {}).items():
-        summary.update({f"{name}_success": block["success"], f"{name}_success_perturbed": block["success_perturbed"]})
+        if isinstance(block, dict) and "success" in block:  # a method's cell, not the run's totals
+            summary.update({f"{name}_{key}": block[key] for key in ("success", "success_perturbed", "drop_recovery")
+                            if block.get(key) is not None})
     print(json.dumps({k: round(v, 4) for k, v in summary.items()} | {"out": str(out)}))
 
 

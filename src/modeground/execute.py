@@ -25,23 +25,29 @@ import numpy as np
 from modeground.errors import InputError
 from modeground.io import read_json, write_json_atomic
 
-_worker: tuple[Any, Any] | None = None  # (domain, demos) of this worker process
+_worker: tuple[Callable, Any] | None = None  # (function, context) of this worker process
 
 
-def _start_worker(domain, demos) -> None:
+def _start_worker(function: Callable, context) -> None:
     global _worker
-    _worker = (domain, demos)
+    _worker = (function, context)
 
 
-def _replay_part(draws: Sequence):
-    domain, demos = _worker
+def _run_part(part: Sequence):
+    function, context = _worker
+    return function(context, part)
+
+
+def replay_part(context: tuple, draws: Sequence):
+    domain, demos = context
     return domain.replay(demos, draws)
 
 
 class Executor:
-    """Replays slices of draws with ``domain.replay``: serially for one worker, else in
-    ``workers`` spawned processes (a fresh interpreter each: no torch or simulator state is
-    forked), each holding its own copy of the domain and the demonstrations."""
+    """Runs ``function(context, part)`` on each part of a job (replays: ``domain.replay`` on
+    slices of draws; rollouts: episodes): serially for one worker, else in ``workers``
+    spawned processes (a fresh interpreter each: no torch or simulator state is forked),
+    each holding its own copy of the context (the domain and the demonstrations)."""
 
     def __init__(self, workers: int = 1):
         if workers < 1:
@@ -50,17 +56,22 @@ class Executor:
 
     def map(self, domain, demos, parts: list[Sequence]) -> Iterator:
         """The records of each slice of draws in ``parts``, in order."""
+        return self.run(replay_part, (domain, demos), parts)
+
+    def run(self, function: Callable, context, parts: list[Sequence]) -> Iterator:
+        """``function(context, part)`` for each part, in order; ``function`` lives at a
+        module's top level (workers import it by name)."""
         if self.workers == 1 or len(parts) <= 1:
-            yield from (domain.replay(demos, part) for part in parts)
+            yield from (function(context, part) for part in parts)
             return
-        context = multiprocessing.get_context("spawn")
+        mp_context = multiprocessing.get_context("spawn")
         try:
-            with ProcessPoolExecutor(min(self.workers, len(parts)), mp_context=context, initializer=_start_worker,
-                                     initargs=(domain, demos)) as pool:
-                yield from pool.map(_replay_part, parts)
+            with ProcessPoolExecutor(min(self.workers, len(parts)), mp_context=mp_context, initializer=_start_worker,
+                                     initargs=(function, context)) as pool:
+                yield from pool.map(_run_part, parts)
         except BrokenProcessPool:
             raise RuntimeError(
-                f"the {self.workers} replay worker processes could not start or died; a script that runs "
+                f"the {self.workers} worker processes could not start or died; a script that runs "
                 "replays in workers must guard its code with 'if __name__ == \"__main__\":' (spawned workers "
                 "import the main module again), and its domain must be defined at a module's top level") from None
 

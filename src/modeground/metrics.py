@@ -36,3 +36,13 @@ def mode_accuracy(predicted: np.ndarray, true: np.ndarray, lengths: np.ndarray) 
     """Per-sample accuracy over the valid steps: ``predicted, true: (N, T) int``, ``lengths: (N,)``."""
     mask = np.arange(predicted.shape[1])[None, :] < np.asarray(lengths)[:, None]
     return float((predicted == true)[mask].mean())
+
+
+def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
+    """The Wilson score interval of a success rate (95 % by default); ``(0, 1)`` for no trials."""
+    if trials == 0:
+        return 0.0, 1.0
+    p = successes / trials
+    centre = (p + z * z / (2 * trials)) / (1 + z * z / trials)
+    half = z * np.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / (1 + z * z / trials)
+    return float(max(0.0, centre - half)), float(min(1.0, centre + half))

@@ -24,10 +24,11 @@ def plan_messages(task: str, features: list[str] | tuple[str, ...],
             {"role": "user", "content": user}]
 
 
-def repair_messages(messages: list[Message], reply: str, error: str) -> list[Message]:
-    """``messages`` continued with the unusable ``reply`` and a request to fix ``error``."""
+def repair_messages(messages: list[Message], reply: str, error: str, template: str = "repair.md") -> list[Message]:
+    """``messages`` continued with the unusable ``reply`` and a request (``prompts/template``)
+    to fix ``error``."""
     return [*messages, {"role": "assistant", "content": reply},
-            {"role": "user", "content": _template("repair.md").substitute(error=error)}]
+            {"role": "user", "content": _template(template).substitute(error=error)}]
 
 
 def task_of(messages: list[Message]) -> str:

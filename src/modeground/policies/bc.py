@@ -23,6 +23,7 @@ class BCConfig:
     epochs: int = 400
     lr: float = 3e-3
     weight_decay: float = 1e-5
+    batch_size: int | None = None  # rows per update, drawn per regressor; None: every row (full batch)
 
 
 class Regressors(nn.Module):
@@ -57,10 +58,14 @@ class Regressors(nn.Module):
 
 
 def fit_regressors(inputs: list[np.ndarray], targets: list[np.ndarray], config: BCConfig = BCConfig(),
-                   seeds: list[int] | None = None, device: torch.device | str | None = None) -> Regressors:
-    """One regressor per dataset ``inputs[h]: (N_h, D)`` -> ``targets[h]: (N_h, O)``, full
-    batch Adam on ``device`` (default :func:`~modeground.nn.pick_device`), where the
-    returned model stays; regressor h is initialised from ``seeds[h]`` (default h)."""
+                   seeds: list[int] | None = None, device: torch.device | str | None = None,
+                   shared_inputs: np.ndarray | None = None) -> Regressors:
+    """One regressor per dataset ``inputs[h]: (N_h, D)`` -> ``targets[h]: (N_h, O)``, Adam on
+    ``device`` (default :func:`~modeground.nn.pick_device`), where the returned model stays;
+    regressor h is initialised from ``seeds[h]`` (default h). Each normalises its inputs by
+    its own data's mean and spread, or, given ``shared_inputs: (N, D)``, all by those rows'
+    (a mode's states can be nearly constant in a feature, and its own spread would turn a
+    centimetre off the demonstrations into many deviations)."""
     members, dim, out_dim = len(inputs), inputs[0].shape[1], targets[0].shape[1]
     longest = max(1, max(len(x) for x in inputs))
     x = np.zeros((members, longest, dim), np.float32)
@@ -76,17 +81,42 @@ def fit_regressors(inputs: list[np.ndarray], targets: list[np.ndarray], config: 
             for dst, src in zip([*model.weights, *model.biases], [*single.weights, *single.biases]):
                 dst[h].copy_(src[0])
     _set_scales(model, x, y, mask)
+    if shared_inputs is not None:
+        with torch.no_grad():
+            model.x_mean[:] = torch.from_numpy(shared_inputs.mean(0).astype(np.float32))
+            model.x_scale[:] = torch.from_numpy(shared_inputs.std(0).clip(1e-3).astype(np.float32))
     device = torch.device(device) if device is not None else pick_device()
     model.to(device)
     x_t, y_t, m_t = (torch.from_numpy(a).to(device) for a in (x, y, mask))
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-    counts = m_t.sum(1).clamp_min(1.0)
-    for _ in range(config.epochs):
+    for batch in _batches(mask, config, seeds[0] if seeds else 0):
         optimizer.zero_grad()
-        error = ((model(x_t) - y_t) / model.y_scale).pow(2).sum(-1)
-        ((error * m_t).sum(1) / counts).sum().backward()
+        xb, yb, mb = (x_t, y_t, m_t) if batch is None else (_rows(x_t, batch), _rows(y_t, batch), _rows(m_t, batch))
+        error = ((model(xb) - yb) / model.y_scale).pow(2).sum(-1)
+        ((error * mb).sum(1) / mb.sum(1).clamp_min(1.0)).sum().backward()
         optimizer.step()
     return model
+
+
+def _batches(mask: np.ndarray, config: BCConfig, seed: int):
+    """Per update: None (full batch), or ``(H, B)`` row indices, each regressor's own rows
+    shuffled once per epoch; an epoch is the longest dataset's pass."""
+    if config.batch_size is None:
+        yield from (None for _ in range(config.epochs))
+        return
+    rng = np.random.default_rng(seed)
+    counts = np.maximum(mask.sum(1).astype(int), 1)
+    updates = int(np.ceil(counts.max() / config.batch_size))
+    for _ in range(config.epochs):
+        order = [rng.permutation(np.resize(rng.permutation(n), updates * config.batch_size)) for n in counts]
+        for u in range(updates):
+            yield torch.from_numpy(np.stack([o[u * config.batch_size:(u + 1) * config.batch_size] for o in order]))
+
+
+def _rows(tensor: torch.Tensor, batch: torch.Tensor) -> torch.Tensor:
+    index = batch.to(tensor.device)
+    return torch.gather(tensor, 1, index.view(*index.shape, *([1] * (tensor.dim() - 2))).expand(
+        *index.shape, *tensor.shape[2:]))
 
 
 def _set_scales(model: Regressors, x: np.ndarray, y: np.ndarray, mask: np.ndarray) -> None:

@@ -57,3 +57,64 @@ def track_modes(believed: np.ndarray, predicted: np.ndarray, pushed: np.ndarray,
     mode it may not enter."""
     trusted = feasibility[believed, predicted] == 0
     return np.where(pushed, 0, np.where(trusted, predicted, believed))
+
+
+@dataclass(frozen=True)
+class ModeEvent:
+    """One thing the run-time monitor saw at ``step`` (0-based): ``kind`` is ``forward`` (a
+    transition the plan allows), ``invalid`` (a forward skip the plan forbids: the mode is
+    kept) or ``replan`` (a return to an earlier mode, held ``patience`` steps: the plan was
+    asked which mode to resume, ``resumed``, and why, ``reason``)."""
+
+    step: int
+    kind: str
+    believed: int
+    predicted: int
+    resumed: int | None = None
+    reason: str = ""
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class ModeMonitor:
+    """One episode's mode, from the classifier's prediction of each state filtered by the
+    plan (``feasibility``, :meth:`~modeground.spec.TaskSpec.feasibility_matrix`):
+
+    - a forward transition the plan allows is taken at once;
+    - a forward skip it forbids is taken for a misplaced boundary: the mode stays;
+    - a return to an earlier mode (the object dropped while carrying) that the classifier
+      holds for ``patience`` steps is a setback: ``resume(believed, predicted, state)``
+      (the replanner) says which mode to go on from, asked once per setback.
+
+    Every event is kept in :attr:`events`."""
+
+    def __init__(self, feasibility: np.ndarray, resume=None, patience: int = 3):
+        self.feasibility, self.resume, self.patience = feasibility, resume, patience
+        self.reset()
+
+    def reset(self) -> None:
+        self.mode, self.events, self._behind, self._answered = 0, [], 0, None
+        self._skipped: int | None = None
+
+    def update(self, step: int, predicted: int, state: np.ndarray) -> int:
+        """The mode at ``step``, given the classifier's ``predicted`` mode of ``state``."""
+        believed, predicted = self.mode, int(predicted)
+        if predicted >= believed:
+            self._behind, self._answered = 0, None
+        if predicted > believed and self.feasibility[believed, predicted] == 0:
+            self.mode = predicted
+            self.events.append(ModeEvent(step, "forward", believed, predicted))
+        elif predicted > believed:
+            if self._skipped != predicted:
+                self.events.append(ModeEvent(step, "invalid", believed, predicted))
+            self._skipped = predicted
+            return self.mode
+        elif predicted < believed and self._answered != (believed, predicted):
+            self._behind += 1
+            if self._behind >= self.patience:
+                resumed, reason = self.resume(believed, predicted, state) if self.resume else (predicted, "")
+                self.events.append(ModeEvent(step, "replan", believed, predicted, resumed, reason))
+                self._answered, self._behind, self.mode = (resumed, predicted), 0, resumed
+        self._skipped = None
+        return self.mode

@@ -24,8 +24,10 @@ from modeground.cli_support import (
     user_errors,
 )
 from modeground.domains.robosuite.domain import RobosuiteDomain
+from modeground.domains.robosuite.policies import PolicySettings
 
 ROBOSUITE_RUN = RobosuiteDomain.run_config("lift")  # the defaults the options show
+POLICY = PolicySettings()
 
 
 def register(run_app: typer.Typer) -> None:
@@ -47,6 +49,15 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
                   probe_rounds: int = typer.Option(0, min=0, help="rounds of release probes at a trained "
                                                    "classifier's mode boundaries before the final training"),
                   ablations: Optional[str] = typer.Option(None, help=ABLATIONS_HELP + " (default all)"),
+                  policies: bool = typer.Option(False, help="also evaluate BC and GLiDE+BC clean, perturbed and "
+                                                "after a drop (Table 3)"),
+                  episodes: int = typer.Option(POLICY.episodes, min=1, help="policy episodes per setting and seed"),
+                  policy_seeds: int = typer.Option(POLICY.seeds, min=1, help="training seeds of the policies"),
+                  policy_demos: int = typer.Option(POLICY.demos, min=1, help="scripted demonstrations the "
+                                                   "policies learn from (not the grounding's)"),
+                  attractors: str = typer.Option(POLICY.attractors, help="GLiDE+BC's attractors: 'goal' (at the "
+                                                 "plan's goal feature of each mode) or 'eef' (the authors')"),
+                  replan: bool = typer.Option(True, help="on a setback, ask the LLM which mode to resume"),
                   epochs: Optional[int] = EPOCHS_OPTION, hypotheses: Optional[int] = HYPOTHESES_OPTION,
                   restarts: Optional[int] = RESTARTS_OPTION,
                   spec: Optional[Path] = SPEC_OPTION,
@@ -61,7 +72,9 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
     from modeground.domains.robosuite.domain import RobosuiteSettings
 
     with user_errors():
-        domain = RobosuiteDomain(RobosuiteSettings.for_task(task, push_releases))
+        policy = replace(POLICY, episodes=episodes, seeds=policy_seeds, demos=policy_demos, attractors=attractors,
+                         replan=replan)
+        domain = RobosuiteDomain(RobosuiteSettings.for_task(task, push_releases, policies=policies, policy=policy))
         config = RobosuiteDomain.run_config(task, seed, push_releases)
         config = replace(config, replays=replace(config.replays, count=replays or config.replays.count),
                          probes=replace(config.probes, rounds=probe_rounds))

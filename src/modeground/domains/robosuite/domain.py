@@ -18,6 +18,7 @@ from modeground.config import RunConfig
 from modeground.domain import Domain, Feature, GroundTruth
 from modeground.domains.robosuite.dataset import episode_to_trajectory, load_episodes, to_trajectory_set, true_modes
 from modeground.domains.robosuite.episode import Episode
+from modeground.domains.robosuite.policies import PolicySettings
 from modeground.domains.robosuite.probes import ProbeConfig, plan_push_releases, plan_release_probes
 from modeground.domains.robosuite.replay import KINDS, ReplayConfig, plan_replays
 from modeground.domains.robosuite.replay import Path as ReplayPath
@@ -71,11 +72,14 @@ def describe(name: str, task: ManipulationTask) -> str:
 @dataclass(frozen=True)
 class RobosuiteSettings:
     """``task``: lift, can or square; ``replay``: how replays are perturbed and when they
-    end; ``probes``: push releases and release probes (beyond the paper)."""
+    end; ``probes``: push releases and release probes (beyond the paper); ``policies``:
+    also evaluate BC and GLiDE+BC (Table 3) with ``policy``."""
 
     task: str = "lift"
     replay: ReplayConfig = field(default_factory=ReplayConfig)
     probes: ProbeConfig = field(default_factory=ProbeConfig)
+    policies: bool = False
+    policy: PolicySettings = field(default_factory=PolicySettings)
 
     @classmethod
     def for_task(cls, task: str, push_releases: int | None = None, **fields) -> RobosuiteSettings:
@@ -90,6 +94,7 @@ class RobosuiteDomain(Domain):
     perturbations = KINDS
     record_suffix = ".hdf5"
     ablations = ABLATIONS
+    evaluation_settings = ("policies", "policy")
 
     def __init__(self, settings: RobosuiteSettings = RobosuiteSettings()):
         self.config = settings
@@ -199,7 +204,12 @@ class RobosuiteDomain(Domain):
 
     def extra_results(self, run) -> dict:
         attempts = [d.attrs.get("attempt") for d in run.demos]  # none in demonstrations read from a file
-        return {"task": self.task.name, "demo_attempts": None if None in attempts else max(attempts) + 1}
+        extra = {"task": self.task.name, "demo_attempts": None if None in attempts else max(attempts) + 1}
+        if self.config.policies:
+            from modeground.domains.robosuite.policies import evaluate_policies
+
+            extra["policies"] = evaluate_policies(self, run, self.config.policy)
+        return extra
 
 
 class RobosuiteGroundTruth(GroundTruth):

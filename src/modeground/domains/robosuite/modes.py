@@ -44,3 +44,14 @@ def ground_truth_modes(task, scene, contact: np.ndarray, object_pos: np.ndarray)
         start = _first(condition, start)
         modes[start:] = k
     return modes
+
+
+def current_modes(task, scene, contact: np.ndarray, object_pos: np.ndarray) -> np.ndarray:
+    """The mode each state is in on its own, without the history :func:`ground_truth_modes`
+    uses: the last of the task's events that holds there (0 where none does). A dropped
+    object is back in mode 0; this is what a rollout's failure is explained by."""
+    conditions = event_conditions(task, scene, np.asarray(contact), np.asarray(object_pos))
+    modes = np.zeros(len(contact), dtype=np.int64)
+    for k, condition in enumerate(conditions, 1):
+        modes[condition] = k
+    return modes

@@ -16,7 +16,9 @@ class ManipulationTask:
     last mode has something other than the hand hold the object (Square's peg): there,
     letting go while pushed aside succeeds only in that mode. On Can and Lift nothing
     holds the object but the hand and the bin or table, and they shift the grounding
-    (history/manipulation-measurements.md, "Push releases on by default for Square")."""
+    (history/manipulation-measurements.md, "Push releases on by default for Square").
+    ``drop_lift``: how far the held object is lifted when the drop experiment lets it go
+    (Lift's: below its success height, 4 cm over the table)."""
 
     name: str
     env_name: str
@@ -25,6 +27,7 @@ class ManipulationTask:
     num_modes: int
     target: str | None = None
     push_releases: int = 0
+    drop_lift: float = 0.05
 
     @property
     def features(self) -> tuple[tuple[str, int], ...]:
@@ -42,8 +45,8 @@ class ManipulationTask:
 
 
 TASKS = {
-    "lift": ManipulationTask("lift", "Lift", "lift the cube from the table", "cube", 3),
-    "can": ManipulationTask("can", "PickPlaceCan", "move the can from tray 1 to tray 2", "can", 3),
+    "lift": ManipulationTask("lift", "Lift", "lift the cube from the table", "cube", 3, drop_lift=0.01),
+    "can": ManipulationTask("can", "PickPlaceCan", "move the can from tray 1 to tray 2", "can", 3, drop_lift=0.10),
     "square": ManipulationTask("square", "NutAssemblySquare", "fit the square nut onto the square peg",
                                "nut", 4, target="peg", push_releases=8),
 }

@@ -1,0 +1,144 @@
+"""One policy episode in the simulator, under a setting's disturbances, and what it tells:
+success, the disturbances and the monitor's events, and for a failure the transition of
+the true modes that broke the plan (when and where) beside what the classifier saw."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from modeground.domains.robosuite.control import OPEN
+from modeground.domains.robosuite.disturbances import DisturbanceConfig, EpisodeDraw
+from modeground.domains.robosuite.modes import current_modes
+from modeground.domains.robosuite.sim import ManipulationSim
+
+
+@dataclass
+class EpisodeRecord:
+    """``features: (T, D)`` the states the policy acted on, ``eef_pos``/``object_pos: (T, 3)``,
+    ``contact: (T,)``; ``events``: disturbances and the monitor's events, by step."""
+
+    method: str
+    setting: str
+    member: int
+    index: int
+    success: bool
+    features: np.ndarray
+    eef_pos: np.ndarray
+    object_pos: np.ndarray
+    contact: np.ndarray
+    events: list[dict] = field(default_factory=list)
+
+    @property
+    def steps(self) -> int:
+        return len(self.features)
+
+    @property
+    def dropped(self) -> bool:
+        return any(e["kind"] == "drop" for e in self.events)
+
+
+class Dropper:
+    """The drop setting's trigger: forces the gripper open once the object is held and
+    lifted, until it is out of the hand and at rest (or ``config.drop_steps`` passed)."""
+
+    def __init__(self, config: DisturbanceConfig, start_z: float, lift: float):
+        self.config, self.start_z, self.lift = config, start_z, lift
+        self.began: int | None = None
+        self.done = False
+
+    def forced_open(self, step: int, contact: bool, object_pos: np.ndarray, speed: float) -> bool:
+        if self.done:
+            return False
+        if self.began is None:
+            if contact and object_pos[2] - self.start_z >= self.lift:
+                self.began = step
+            return self.began is not None
+        settled = not contact and speed < 0.01 and step - self.began > 5
+        if settled or step - self.began >= self.config.drop_steps:
+            self.done = True
+        return not self.done
+
+
+def run_episode(sim: ManipulationSim, policy, method: str, setting: str, draw: EpisodeDraw, member: int,
+                horizon: int, config: DisturbanceConfig) -> EpisodeRecord:
+    """Episode ``draw`` of ``policy``'s training seed ``member`` (a Policy acting on one
+    state at a time) under ``setting`` (clean, perturbed or drop); it ends at success or
+    after ``horizon`` steps."""
+    sim.reset(draw.placement)
+    rows: dict[str, list] = {"features": [], "eef_pos": [], "object_pos": [], "contact": []}
+    events: list[dict] = []
+    signals = sim.signals()
+    policy.reset(np.array([member]), signals.features[None])
+    dropper = Dropper(config, float(signals.object_pos[2]), sim.task.drop_lift) if setting == "drop" else None
+    previous_object = signals.object_pos
+    for step in range(horizon):
+        if signals.success:
+            break
+        rows["features"].append(signals.features)
+        rows["eef_pos"].append(sim.raw_poses()["eef_pos"])
+        rows["object_pos"].append(signals.object_pos)
+        rows["contact"].append(signals.contact)
+        action = policy.act(np.array([0]), signals.features[None])[0].astype(np.float64)
+        if setting == "perturbed":
+            action = _perturbed(action, draw, step, config, events)
+        elif dropper is not None:
+            speed = float(np.linalg.norm(signals.object_pos - previous_object))
+            if dropper.forced_open(step, signals.contact, signals.object_pos, speed):
+                if dropper.began == step:
+                    events.append({"step": step, "kind": "drop"})
+                action[6] = OPEN
+        previous_object = signals.object_pos
+        sim.step(np.clip(action, -1.0, 1.0))
+        signals = sim.signals()
+    events += [e.to_dict() for e in policy.events(0)]
+    events.sort(key=lambda e: e["step"])
+    as_array = {k: np.array(v, dtype=np.float32 if k != "contact" else bool) for k, v in rows.items()}
+    return EpisodeRecord(method, setting, member, draw.index, bool(signals.success), **as_array, events=events)
+
+
+def _perturbed(action: np.ndarray, draw: EpisodeDraw, step: int, config: DisturbanceConfig,
+               events: list[dict]) -> np.ndarray:
+    action = action.copy()
+    push = draw.push(step, config)
+    action[:3] += push
+    if any(start == step for start, _ in draw.pushes):
+        events.append({"step": step, "kind": "push", "direction": [round(float(v), 3) for v in push]})
+    if draw.forced_open(step):
+        if any(start == step for start, _ in draw.openings):
+            events.append({"step": step, "kind": "gripper_open"})
+        action[6] = OPEN
+    return action
+
+
+def explain(record: EpisodeRecord, task, scene, predict, feasibility: np.ndarray, names: list[str]) -> dict:
+    """Why a failed episode failed: the first change of its true modes (:func:`.modes.current_modes`)
+    that goes back or skips what the plan allows, its step and where the hand and the
+    object were, the classifier's modes just before and after, and the monitor's events;
+    or, where no such change happened, the mode the episode timed out in."""
+    if record.steps == 0:
+        return {"kind": "timeout", "step": 0, "text": "the episode had no steps"}
+    true = current_modes(task, scene, record.contact, record.object_pos)
+    predicted = predict(record.features)
+    base = {"method": record.method, "setting": record.setting, "episode": record.index, "seed": record.member}
+    for t in np.flatnonzero(true[1:] != true[:-1]) + 1:
+        a, b = int(true[t - 1]), int(true[t])
+        if b < a or feasibility[a, b] != 0:
+            kind = "setback" if b < a else "skip"
+            where = ", ".join(f"{v:.2f}" for v in record.eef_pos[t])
+            what = ", ".join(f"{v:.2f}" for v in record.object_pos[t])
+            seen = f"{names[predicted[t - 1]]} -> {names[predicted[t]]}"
+            causes = [e["kind"] for e in record.events if e["kind"] in ("push", "gripper_open", "drop")
+                      and e["step"] <= t]
+            text = (f"{record.method} episode {record.index} (policy seed {record.member}, {record.setting}): "
+                    f"{kind} {names[a]} -> {names[b]} at step {t}, hand at ({where}), object at ({what}); "
+                    f"the classifier saw {seen}" + (f"; after {', '.join(causes)}" if causes else ""))
+            return {**base, "kind": kind, "step": int(t), "true_from": a, "true_to": b,
+                    "predicted_from": int(predicted[t - 1]), "predicted_to": int(predicted[t]),
+                    "eef_pos": record.eef_pos[t].round(4).tolist(), "object_pos": record.object_pos[t].round(4).tolist(),
+                    "text": text}
+    last = int(true[-1])
+    return {**base, "kind": "timeout", "step": record.steps, "true_from": last, "true_to": last,
+            "text": f"{record.method} episode {record.index} (policy seed {record.member}, {record.setting}): "
+                    f"did not succeed in {record.steps} steps; it was last in {names[last]}"}
