@@ -16,7 +16,7 @@ from importlib import resources
 from pathlib import Path
 
 from modeground.errors import InputError, LLMError
-from modeground.llm.parse import ReplyError, _literal, _quote, _step_id
+from modeground.llm.parse import ReplyError, _literal, _quote, _section, _step_id
 from modeground.llm.planner import LLMConfig, _complete
 from modeground.llm.prompt import Message, _template, repair_messages
 from modeground.llm.recordings import normalise_task
@@ -45,7 +45,8 @@ def parse_resume(text: str, num_modes: int) -> Resume:
     """The ``<resume>`` section of ``text`` -> the mode (0-based). Accepts a bare id, a dict
     with 'id' (or 'step') and an optional 'reason', JSON or Python, prose and fences around
     it; raises :class:`~modeground.llm.parse.ReplyError` otherwise."""
-    value = _literal(text, "resume")
+    body = _section(text, "resume")
+    value = int(body) if body is not None and body.strip().isdigit() else _literal(text, "resume")
     if isinstance(value, dict):
         keys = [k for k in ("id", "step") if k in value]
         if not keys:

@@ -8,7 +8,7 @@ Table 3 and the task-level drop of its scooping experiment.
 - **Gripper openings**: at each step an ``open_chance`` chance that the gripper is
   forced open for 5-20 steps; at most one per episode.
 - **Drop** (the ``drop`` setting): once the object is held and lifted the task's
-  ``drop_lift`` above where it started (:class:`~.tasks.ManipulationTask`), the gripper is forced open until the object is out of the hand and
+  ``drop_lift`` above where it started (:class:`~.tasks.ManipulationTask`), the hand is held still and the gripper forced open until the object is out of the hand and
   falling has stopped (at most ``drop_steps`` steps); once per episode.
 
 Each episode's schedule is drawn up front from its own stream (:func:`draw_episode`), so

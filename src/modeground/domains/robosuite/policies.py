@@ -79,7 +79,7 @@ def attractor_space(task, feature_names: tuple[str, ...], goals: tuple[str, ...]
 
 
 class Observer:
-    """The state in words, for the replanning prompt: the gripper, and the object's height
+    """The state in words, for the replanning prompt: the fingers, and the object's height
     above the table and distance from the hand (to the centimetre)."""
 
     def __init__(self, task, feature_names: tuple[str, ...], table_z: float):
@@ -90,9 +90,9 @@ class Observer:
         self.name, self.table_z = o, table_z
 
     def __call__(self, state: np.ndarray) -> str:
-        opening = float(state[self.gripper])
-        grip = "open" if opening > 0.06 else "closed" if opening < 0.01 else "partly closed"
-        return (f"the gripper is {grip} ({opening:.2f} m between the fingers); the {self.name} is "
+        # the opening alone does not say open or closed: fingers closed on a cube are as far apart
+        # as half-open ones
+        return (f"the gripper's fingers are {float(state[self.gripper]):.2f} m apart; the {self.name} is "
                 f"{state[self.z] - self.table_z:.2f} m above the table and "
                 f"{np.linalg.norm(state[self.offset]):.2f} m from the gripper")
 

@@ -41,10 +41,12 @@ class EpisodeRecord:
 
 class Dropper:
     """The drop setting's trigger: forces the gripper open once the object is held and
-    lifted, until it is out of the hand and at rest (or ``config.drop_steps`` passed)."""
+    lifted ``lift`` above where it rested when last out of the hand (objects settle a
+    centimetre after a reset), until it is out of the hand and at rest (or
+    ``config.drop_steps`` passed)."""
 
-    def __init__(self, config: DisturbanceConfig, start_z: float, lift: float):
-        self.config, self.start_z, self.lift = config, start_z, lift
+    def __init__(self, config: DisturbanceConfig, rest_z: float, lift: float):
+        self.config, self.rest_z, self.lift = config, rest_z, lift
         self.began: int | None = None
         self.done = False
 
@@ -52,7 +54,9 @@ class Dropper:
         if self.done:
             return False
         if self.began is None:
-            if contact and object_pos[2] - self.start_z >= self.lift:
+            if not contact:
+                self.rest_z = float(object_pos[2])
+            elif object_pos[2] - self.rest_z >= self.lift:
                 self.began = step
             return self.began is not None
         settled = not contact and speed < 0.01 and step - self.began > 5
@@ -88,7 +92,7 @@ def run_episode(sim: ManipulationSim, policy, method: str, setting: str, draw: E
             if dropper.forced_open(step, signals.contact, signals.object_pos, speed):
                 if dropper.began == step:
                     events.append({"step": step, "kind": "drop"})
-                action[6] = OPEN
+                action[:6], action[6] = 0.0, OPEN  # the hand holds still while it lets go
         previous_object = signals.object_pos
         sim.step(np.clip(action, -1.0, 1.0))
         signals = sim.signals()

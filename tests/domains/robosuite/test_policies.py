@@ -1,0 +1,99 @@
+"""Policy rollouts in the simulator: one short episode per policy, paired disturbances,
+history-free episodes, and a hand-made drop explained (robosuite extra)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from modeground.domains.robosuite.disturbances import DisturbanceConfig, EpisodeDraw, draw_episode
+from modeground.domains.robosuite.policies import Observer, attractor_space, summarise_cell
+from modeground.domains.robosuite.tasks import TASKS
+from modeground.policies.action_bc import ActionBC, ActionBCConfig, ModeActionBC
+from modeground.policies.bc import BCConfig
+from modeground.spec import TaskSpec
+
+pytest.importorskip("robosuite", reason="the [robosuite] extra is not installed")
+pytestmark = pytest.mark.robosuite
+
+from modeground.domains.robosuite.rollout import explain, run_episode  # noqa: E402
+
+FAST = ActionBCConfig(bc=BCConfig(hidden=(32, 32), epochs=5, batch_size=256))
+LIFT = TASKS["lift"]
+NAMES = ["reach", "lift", "hold"]
+FEASIBILITY = TaskSpec.chain(3).feasibility_matrix()
+
+
+class Replay:
+    """Plays a demonstration's actions open loop (a policy that always grasps)."""
+
+    name = "replay"
+
+    def __init__(self, actions):
+        self.actions = actions
+
+    def reset(self, members, states):
+        self.step = 0
+
+    def act(self, index, states):
+        self.step += 1
+        return self.actions[min(self.step - 1, len(self.actions) - 1)][None]
+
+    def events(self, episode):
+        return []
+
+
+def lift_height(features):
+    return (features[:, LIFT.feature_names.index("cube_pos[2]")] > 0.9).astype(np.int64)
+
+
+def policies(demos):
+    states, actions = [d.features for d in demos], [d.actions for d in demos]
+    space = attractor_space(LIFT, LIFT.feature_names, ("cube_to_robot0_eef_pos", "robot0_eef_pos", "cube_pos"), "goal")
+    return [ActionBC(states, actions, [0], FAST), ModeActionBC(lift_height, FEASIBILITY, states, actions, space, [0], FAST)]
+
+
+def test_each_policy_runs_an_episode_and_every_method_meets_the_same_pushes(lift):
+    sim, demos = lift
+    draw = EpisodeDraw(0, 5, pushes=((2, (0.0, 0.6, 0.8)), (15, (0.6, 0.0, 0.8))), openings=((8, 5),))
+    pushes = []
+    for policy in policies(demos):
+        record = run_episode(sim, policy, policy.name, "perturbed", draw, 0, 25, DisturbanceConfig())
+        assert record.steps == 25 and record.features.shape == (25, len(LIFT.feature_names))
+        pushes.append([(e["step"], e["kind"]) for e in record.events if e["kind"] in ("push", "gripper_open")])
+    assert pushes[0] == pushes[1] == [(2, "push"), (8, "gripper_open"), (15, "push")]
+
+
+def test_an_episode_plays_the_same_whatever_ran_before(lift):
+    sim, demos = lift
+    bc = policies(demos)[0]
+    draw = draw_episode(0, 1, 20)
+    first = run_episode(sim, bc, "bc", "perturbed", draw, 0, 20, DisturbanceConfig())
+    run_episode(sim, bc, "bc", "clean", draw_episode(0, 2, 20), 0, 20, DisturbanceConfig())
+    again = run_episode(sim, bc, "bc", "perturbed", draw, 0, 20, DisturbanceConfig())
+    np.testing.assert_array_equal(first.features, again.features)
+
+
+def test_a_drop_lets_the_held_object_fall_and_the_failure_names_the_setback(lift):
+    sim, demos = lift
+    demo = demos[0]
+    sim.reset(demo.attrs["seed"])
+    placement = demo.attrs["seed"]
+    record = run_episode(sim, Replay(demo.actions), "replay", "drop", EpisodeDraw(0, placement, (), ()), 0,
+                         len(demo) + 20, DisturbanceConfig())
+    drop = [e["step"] for e in record.events if e["kind"] == "drop"]
+    assert len(drop) == 1
+    assert record.contact[drop[0]] and not record.contact[-1]
+    assert not record.success  # the replay's actions go on as if the cube were still held
+    why = explain(record, LIFT, sim.scene, lift_height, FEASIBILITY, NAMES)
+    assert why["kind"] == "setback" and (why["true_from"], why["true_to"]) == (1, 0)
+    assert why["step"] > drop[0] and "setback lift -> reach" in why["text"]
+    cell = summarise_cell([{"seed": 0, "episode": 0, "success": False, "steps": record.steps, "dropped": True,
+                            "events": record.events, "failure": why}], 1, 5)
+    assert cell["dropped"] == 1 and cell["recovery"] == 0.0 and cell["events"] == {"drop": 1}
+
+
+def test_the_observer_describes_the_state_for_the_replanning_prompt(lift):
+    sim, demos = lift
+    text = Observer(LIFT, LIFT.feature_names, sim.scene.table_z)(demos[0].features[0])
+    assert text.startswith("the gripper's fingers are 0.04 m apart") and "m above the table" in text and "from the gripper" in text
