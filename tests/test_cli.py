@@ -214,7 +214,7 @@ def test_rollout_command(tmp_path):
     out = tmp_path / "run"
     assert run("run", "nav", "--modes", 3, "--seed", 1, "--n-success", 500, "--n-fail", 500, "--epochs", 30,
                "--hypotheses", 2, "--refine-rounds", 0, "--out", out).exit_code == 0
-    args = ["rollout", "--task", out / "task.json", "--model", out / "model", "--episodes", 6, "--perturb"]
+    args = ["rollout", "nav", "--task", out / "task.json", "--model", out / "model", "--episodes", 6, "--perturb"]
     result = run(*args, "--plot", tmp_path / "episode.png", "--video", tmp_path / "episode.gif",
                  "--out", tmp_path / "rollout.json")
     assert result.exit_code == 0, result.output

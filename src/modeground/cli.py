@@ -44,8 +44,11 @@ app = typer.Typer(help="GLiDE: ground language plans in demonstrations through c
                   no_args_is_help=True, add_completion=False)
 run_app = typer.Typer(help="Whole pipelines, end to end, into a run directory.", no_args_is_help=True)
 app.add_typer(run_app, name="run")
-nav_commands.register(app, run_app)
-robosuite_commands.register(run_app)
+rollout_app = typer.Typer(help="Run a trained policy for N episodes: its success rate and its failures explained.",
+                          no_args_is_help=True)
+app.add_typer(rollout_app, name="rollout")
+nav_commands.register(app, run_app, rollout_app)
+robosuite_commands.register(run_app, rollout_app)
 
 
 @app.command()

@@ -13,7 +13,9 @@ from __future__ import annotations
 import hashlib
 import json
 import multiprocessing
+import os
 import shutil
+import sys
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, is_dataclass
@@ -28,9 +30,11 @@ from modeground.io import read_json, write_json_atomic
 _worker: tuple[Callable, Any] | None = None  # (function, context) of this worker process
 
 
-def _start_worker(function: Callable, context) -> None:
+def _start_worker(function: Callable, context, threads: int) -> None:
     global _worker
     _worker = (function, context)
+    if "torch" in sys.modules:  # a context holding networks (rollouts): one pool's threads fill the cores once
+        sys.modules["torch"].set_num_threads(threads)
 
 
 def _run_part(part: Sequence):
@@ -67,7 +71,7 @@ class Executor:
         mp_context = multiprocessing.get_context("spawn")
         try:
             with ProcessPoolExecutor(min(self.workers, len(parts)), mp_context=mp_context, initializer=_start_worker,
-                                     initargs=(function, context)) as pool:
+                                     initargs=(function, context, max(1, (os.cpu_count() or 1) // self.workers))) as pool:
                 yield from pool.map(_run_part, parts)
         except BrokenProcessPool:
             raise RuntimeError(

@@ -83,6 +83,18 @@ def load_segmenter(directory: str | Path) -> tuple[Segmenter, TaskSpec | None]:
     return model, spec
 
 
+def load_grounding(directory: str | Path, feature_names: tuple[str, ...], spec: TaskSpec | None = None) -> Grounding:
+    """A saved model as the :class:`Grounding` of states laid out as ``feature_names``, under
+    ``spec`` (default: the one saved with it), reading the columns of the spec's features."""
+    model, saved = load_segmenter(directory)
+    spec = spec or saved
+    if spec is None:
+        raise InputError("no train.json here to say which spec the model was trained with; give the spec", str(directory))
+    layout = TrajectorySet(np.zeros((1, 1, len(feature_names)), np.float32), np.ones(1, bool),
+                           feature_names=tuple(feature_names))
+    return Grounding(model, spec, layout.select_features(spec.features).feature_names, tuple(feature_names))
+
+
 def input_width(model: Segmenter) -> int:
     """How many state columns ``model`` reads."""
     if isinstance(model, KMeansSegmenter):

@@ -97,3 +97,68 @@ def test_the_observer_describes_the_state_for_the_replanning_prompt(lift):
     sim, demos = lift
     text = Observer(LIFT, LIFT.feature_names, sim.scene.table_z)(demos[0].features[0])
     assert text.startswith("the gripper's fingers are 0.04 m apart") and "m above the table" in text and "from the gripper" in text
+
+
+def test_mode_bars_show_each_steps_mode_so_far_in_its_colour():
+    from modeground.domains.robosuite.video import BAR, mode_colours, with_mode_bars
+
+    frames = [np.zeros((8, 10, 3), np.uint8)] * 5
+    out = with_mode_bars(frames, np.array([0, 0, 1, 1, 2]), np.array([0, 1, 1, 2, 2]), 3)
+    colours = mode_colours(3)
+    assert out.shape == (5, 8 + 2 * BAR, 10, 3)
+    # frame 4 shows the whole episode: the last columns are step 4 (predicted 2, true 2)
+    np.testing.assert_array_equal(out[4, 8, -1], colours[2])
+    np.testing.assert_array_equal(out[4, 8, 0], colours[0])
+    np.testing.assert_array_equal(out[4, 8 + BAR, 2], colours[1])  # column 2 is step 1: true mode 1
+    # frame 0 shows step 0 only; later columns stay white
+    assert (out[0, 8:, -1] == 255).all()
+
+
+def test_a_rendered_episode_is_written_as_a_video(lift, tmp_path):
+    import cv2
+
+    from modeground.domains.robosuite.sim import ManipulationSim
+    from modeground.domains.robosuite.video import BAR, with_mode_bars, write_video
+
+    _, demos = lift
+    sim = ManipulationSim(LIFT, rendering=True)
+    frames: list = []
+    record = run_episode(sim, Replay(demos[0].actions), "replay", "clean", EpisodeDraw(0, demos[0].attrs["seed"], (), ()),
+                         0, 6, DisturbanceConfig(), frames)
+    assert len(frames) == record.steps == 6 and frames[0].shape == (256, 256, 3) and frames[0].std() > 0
+    write_video(tmp_path / "ep.mp4", with_mode_bars(frames, np.zeros(6, int), np.zeros(6, int), 3))
+    video = cv2.VideoCapture(str(tmp_path / "ep.mp4"))
+    count = int(video.get(cv2.CAP_PROP_FRAME_COUNT))
+    ok, first = video.read()
+    assert ok and count == 6 and first.shape == (256 + 2 * BAR, 256, 3)
+
+
+def test_the_rollout_command_plays_a_run_folders_policy_and_writes_its_video(lift, tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from modeground.baselines.kmeans import KMeansSegmenter
+    from modeground.cli import app
+    from modeground.domains.robosuite.dataset import to_trajectory_set
+    from modeground.llm.planner import LLMConfig, plan_task
+    from modeground.llm.backends import make_backend
+
+    _, demos = lift
+    run = tmp_path / "run"
+    (run / "model").mkdir(parents=True)
+    spec = plan_task(LIFT.description, [n for n, _ in LIFT.features], make_backend("recorded")).spec
+    spec.save(run / "spec.json")
+    KMeansSegmenter(3).fit(to_trajectory_set(LIFT, demos).select_features(spec.features)).save(run / "model")
+    (run / "config.json").write_text(json.dumps({"domain": "robosuite", "domain_settings": {"task": "lift"},
+                                                 "seed": 0, "llm": {"backend": "recorded"}}))
+    result = CliRunner().invoke(app, ["rollout", "robosuite", "--run", str(run), "--policy", "glide_bc", "--setting",
+                                      "drop", "--episodes", "1", "--horizon", "40", "--policy-demos", "2",
+                                      "--workers", "1",
+                                      "--video", str(tmp_path / "ep.mp4"), "--out", str(tmp_path / "out.json")])
+    assert result.exit_code == 0, result.output
+    report = json.loads((tmp_path / "out.json").read_text())
+    assert report["policy"] == "glide_bc" and report["setting"] == "drop" and len(report["episode_results"]) == 1
+    assert (tmp_path / "ep.mp4").stat().st_size > 0
+    missing = CliRunner().invoke(app, ["rollout", "robosuite", "--run", str(tmp_path)])
+    assert missing.exit_code == 2 and "no config.json here" in missing.output

@@ -1,5 +1,5 @@
 """The 2D domain's commands: ``nav new``, ``nav demos``, ``augment``, ``evaluate``,
-``rollout`` and ``run nav`` (registered on the ``modeground`` command by :func:`register`)."""
+``rollout nav`` and ``run nav`` (registered on the ``modeground`` command by :func:`register`)."""
 
 from __future__ import annotations
 
@@ -35,13 +35,13 @@ NAV_RUN, NAV_SETTINGS = NavDomain.run_config(), NavSettings()
 nav_app = typer.Typer(help="The 2D polygon navigation domain.", no_args_is_help=True)
 
 
-def register(app: typer.Typer, run_app: typer.Typer) -> None:
+def register(app: typer.Typer, run_app: typer.Typer, rollout_app: typer.Typer) -> None:
     app.add_typer(nav_app, name="nav")
     nav_app.command("new")(nav_new)
     nav_app.command("demos")(nav_demos)
     app.command()(augment)
     app.command()(evaluate)
-    app.command()(rollout)
+    rollout_app.command("nav")(rollout)
     run_app.command("nav")(run_nav)
 
 

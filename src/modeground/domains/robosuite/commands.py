@@ -1,7 +1,9 @@
-"""``modeground run robosuite`` (registered on the ``modeground`` command by :func:`register`)."""
+"""``modeground run robosuite`` and ``modeground rollout robosuite`` (registered on the
+``modeground`` command by :func:`register`)."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Optional
 
@@ -30,8 +32,9 @@ ROBOSUITE_RUN = RobosuiteDomain.run_config("lift")  # the defaults the options s
 POLICY = PolicySettings()
 
 
-def register(run_app: typer.Typer) -> None:
+def register(run_app: typer.Typer, rollout_app: typer.Typer) -> None:
     run_app.command("robosuite")(run_robosuite)
+    rollout_app.command("robosuite")(rollout_robosuite)
 
 
 def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), seed: int = typer.Option(0),
@@ -83,3 +86,36 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
                                     demos_file=demos_file, spec=spec, workers=workers, demos=demos)
         results = run_with_progress(domain, config, out)
     print_run(results, out, ("mode_accuracy", "replay_success_fraction"), "mode_accuracy", "_accuracy")
+
+
+def rollout_robosuite(run: Path = typer.Option(..., help="a 'run robosuite' folder: its grounding, spec and task"),
+                      policy: str = typer.Option("glide_bc", help="bc | glide_bc"),
+                      setting: str = typer.Option("perturbed", help="clean | perturbed | drop"),
+                      episodes: int = typer.Option(10, min=1), policy_seeds: int = typer.Option(1, min=1),
+                      horizon: int = typer.Option(POLICY.horizon, min=1, help="steps before an episode ends"),
+                      policy_demos: int = typer.Option(POLICY.demos, min=1, help="scripted demonstrations the "
+                                                       "policy learns from (those of 'run --policies' when there)"),
+                      attractors: str = typer.Option(POLICY.attractors, help="'goal' or 'eef' (the authors')"),
+                      replan: bool = typer.Option(True, help="on a setback, ask the LLM which mode to resume"),
+                      workers: int = typer.Option(2, min=1, help="simulator processes"),
+                      video: Optional[Path] = typer.Option(None, help="save episode --video-episode as .mp4 "
+                                                           "(agentview, headless; mode bars under it)"),
+                      video_episode: int = typer.Option(0, min=0, help="which episode the video shows"),
+                      out: Optional[Path] = typer.Option(None, help="write the results as JSON here too")) -> None:
+    """Run BC or GLiDE+BC of a robosuite run for N episodes (the run's learned classifier
+    picks GLiDE+BC's modes) and report the success rate, the monitor's events and each
+    failure's explanation."""
+    from dataclasses import replace
+
+    from modeground.domains.robosuite.rollout_command import rollout_run
+
+    with user_errors():
+        settings = replace(POLICY, episodes=episodes, seeds=policy_seeds, demos=policy_demos, attractors=attractors,
+                           replan=replan, horizon=horizon)
+        report = rollout_run(run, policy, setting, settings, workers, video, video_episode)
+        if out is not None:
+            from modeground.io import write_json_atomic
+
+            write_json_atomic(out, report)
+    print(json.dumps({k: report[k] for k in ("policy", "setting", "episodes", "seeds", "success", "ci95")}
+                     | {"failures": [f["text"] for f in report["failures"][:3]], "video": report.get("video")}))

@@ -188,6 +188,20 @@ def summarise_cell(episodes: list[dict], seeds: int, kept: int) -> dict:
     return cell
 
 
+def play_cell(domain, policy, method: str, setting: str, settings: PolicySettings, grounding, spec,
+              items: list[tuple[int, EpisodeDraw]], executor: Executor, progress=None) -> list[dict]:
+    """The episode summaries of ``policy`` on ``items`` (policy seed, episode), in the pool;
+    ``progress(name, done, total)`` after each part."""
+    job = RolloutJob(domain, policy, method, setting, settings, grounding.predict, spec.feasibility_matrix(),
+                     [m.name for m in spec.modes])
+    episodes: list[dict] = []
+    for part in executor.run(_rollout_part, job, chunks(items, settings.episodes_per_part)):
+        episodes += part
+        if progress:
+            progress(f"{method} {setting}", len(episodes), len(items))
+    return episodes
+
+
 def evaluate_policies(domain, run, settings: PolicySettings) -> dict:
     """The ``policies`` block of ``results.json`` (and its cells under ``RUN/policies/``)."""
     digest = hashlib.sha256(json.dumps(json_form(asdict(settings)), sort_keys=True).encode()).hexdigest()[:12]
@@ -201,40 +215,50 @@ def evaluate_policies(domain, run, settings: PolicySettings) -> dict:
         demos = policy_demonstrations(domain, settings.demos, seed, run.executor)
         domain.save_records(demos, demos_file)
     demo_seconds = time.perf_counter() - started
-    spec = run.spec
-    policies = make_policies(domain, run.grounding, spec, demos, settings, seed, run.config.llm)
+    policies = make_policies(domain, run.grounding, run.spec, demos, settings, seed, run.config.llm)
     trained = time.perf_counter()
     draws = draw_episodes(seed, settings.episodes, settings.horizon, settings.disturbances)
     items = [(member, draw) for member in range(settings.seeds) for draw in draws]
     cells: dict[str, dict[str, dict]] = {m: {} for m in METHODS}
-    steps, rollout_seconds = 0, 0.0
     for method in METHODS:
         for setting in SETTINGS:
             path = folder / f"{method}_{setting}.json"
-            if path.is_file():
-                cell = read_json(path)
-            else:
-                if run.progress:
-                    run.progress(f"{method} {setting}", 0, len(items))
+            if not path.is_file():
                 began = time.perf_counter()
-                job = RolloutJob(domain, policies[method], method, setting, settings, run.grounding.predict,
-                                 spec.feasibility_matrix(), [m.name for m in spec.modes])
-                episodes = [e for part in run.executor.run(_rollout_part, job, chunks(items, settings.episodes_per_part))
-                            for e in part]
-                cell = {**summarise_cell(episodes, settings.seeds, settings.failures_kept),
-                        "seconds": time.perf_counter() - began, "total_steps": int(sum(e["steps"] for e in episodes))}
-                write_json_atomic(path, cell)
-            cells[method][setting] = cell
-            steps += cell["total_steps"]
-            rollout_seconds += cell["seconds"]
+                episodes = play_cell(domain, policies[method], method, setting, settings, run.grounding, run.spec,
+                                     items, run.executor, run.progress)
+                write_json_atomic(path, {**summarise_cell(episodes, settings.seeds, settings.failures_kept),
+                                         "seconds": time.perf_counter() - began,
+                                         "total_steps": int(sum(e["steps"] for e in episodes))})
+            cells[method][setting] = read_json(path)
+    steps = sum(c["total_steps"] for m in METHODS for c in cells[m].values())
+    rollout_seconds = sum(c["seconds"] for m in METHODS for c in cells[m].values())
     block = {m: method_block(cells[m], settings) for m in METHODS}
     block["drop_recovery"] = {m: block[m]["drop_recovery"] for m in METHODS}
     block.update(demos=len(demos), demo_steps=int(sum(len(d) for d in demos)), horizon=settings.horizon,
                  demo_seconds=demo_seconds, train_seconds=trained - started - demo_seconds,
                  rollout_seconds=rollout_seconds, rollout_steps=steps,
                  steps_per_second=steps / rollout_seconds if rollout_seconds else None,
-                 glide_bc_demo_steps_per_mode=policies["glide_bc"].demo_steps)
+                 glide_bc_demo_steps_per_mode=policies["glide_bc"].demo_steps, cells=str(folder))
     return block
+
+
+def render_episode(domain, policy, method: str, setting: str, settings: PolicySettings, grounding,
+                   draw: EpisodeDraw, member: int, path: Path) -> EpisodeRecord:
+    """Plays one episode again in a rendering simulator of this process (episodes do not
+    depend on what ran before, so it is the episode the pool played) and writes its video."""
+    from modeground.domains.robosuite.modes import current_modes
+    from modeground.domains.robosuite.sim import ManipulationSim
+    from modeground.domains.robosuite.video import with_mode_bars, write_video
+
+    sim = ManipulationSim(domain.task, rendering=True)
+    frames: list[np.ndarray] = []
+    record = run_episode(sim, policy, method, setting, draw, member, settings.horizon, settings.disturbances, frames)
+    if not frames:
+        raise InputError(f"episode {draw.index} has no steps to show")
+    true = current_modes(domain.task, sim.scene, record.contact, record.object_pos)
+    write_video(path, with_mode_bars(frames, grounding.predict(record.features), true, grounding.spec.num_modes))
+    return record
 
 
 def method_block(cells: dict[str, dict], settings: PolicySettings) -> dict:

@@ -66,10 +66,11 @@ class Dropper:
 
 
 def run_episode(sim: ManipulationSim, policy, method: str, setting: str, draw: EpisodeDraw, member: int,
-                horizon: int, config: DisturbanceConfig) -> EpisodeRecord:
+                horizon: int, config: DisturbanceConfig, frames: list | None = None) -> EpisodeRecord:
     """Episode ``draw`` of ``policy``'s training seed ``member`` (a Policy acting on one
     state at a time) under ``setting`` (clean, perturbed or drop); it ends at success or
-    after ``horizon`` steps."""
+    after ``horizon`` steps. ``frames``: a list the camera's view of each state is added to
+    (a simulator made with ``rendering``)."""
     sim.reset(draw.placement)
     rows: dict[str, list] = {"features": [], "eef_pos": [], "object_pos": [], "contact": []}
     events: list[dict] = []
@@ -84,6 +85,8 @@ def run_episode(sim: ManipulationSim, policy, method: str, setting: str, draw: E
         rows["eef_pos"].append(sim.raw_poses()["eef_pos"])
         rows["object_pos"].append(signals.object_pos)
         rows["contact"].append(signals.contact)
+        if frames is not None:
+            frames.append(sim.frame())
         action = policy.act(np.array([0]), signals.features[None])[0].astype(np.float64)
         if setting == "perturbed":
             action = _perturbed(action, draw, step, config, events)
@@ -117,32 +120,35 @@ def _perturbed(action: np.ndarray, draw: EpisodeDraw, step: int, config: Disturb
 
 
 def explain(record: EpisodeRecord, task, scene, predict, feasibility: np.ndarray, names: list[str]) -> dict:
-    """Why a failed episode failed: the first change of its true modes (:func:`.modes.current_modes`)
-    that goes back or skips what the plan allows, its step and where the hand and the
-    object were, the classifier's modes just before and after, and the monitor's events;
-    or, where no such change happened, the mode the episode timed out in."""
+    """Why a failed episode failed. Its true modes (:func:`.modes.current_modes`) change; a
+    change that goes back or skips what the plan allows breaks the plan. The explanation
+    names the last such change (the one the episode did not recover from; ``breaks`` lists
+    them all), its step, where the hand and the object were, the classifier's modes just
+    before and after, and the disturbances before it; where no change broke the plan, the
+    mode the episode timed out in."""
     if record.steps == 0:
         return {"kind": "timeout", "step": 0, "text": "the episode had no steps"}
     true = current_modes(task, scene, record.contact, record.object_pos)
     predicted = predict(record.features)
+    head = f"{record.method} episode {record.index} (policy seed {record.member}, {record.setting})"
     base = {"method": record.method, "setting": record.setting, "episode": record.index, "seed": record.member}
-    for t in np.flatnonzero(true[1:] != true[:-1]) + 1:
-        a, b = int(true[t - 1]), int(true[t])
-        if b < a or feasibility[a, b] != 0:
-            kind = "setback" if b < a else "skip"
-            where = ", ".join(f"{v:.2f}" for v in record.eef_pos[t])
-            what = ", ".join(f"{v:.2f}" for v in record.object_pos[t])
-            seen = f"{names[predicted[t - 1]]} -> {names[predicted[t]]}"
-            causes = [e["kind"] for e in record.events if e["kind"] in ("push", "gripper_open", "drop")
-                      and e["step"] <= t]
-            text = (f"{record.method} episode {record.index} (policy seed {record.member}, {record.setting}): "
-                    f"{kind} {names[a]} -> {names[b]} at step {t}, hand at ({where}), object at ({what}); "
-                    f"the classifier saw {seen}" + (f"; after {', '.join(causes)}" if causes else ""))
-            return {**base, "kind": kind, "step": int(t), "true_from": a, "true_to": b,
-                    "predicted_from": int(predicted[t - 1]), "predicted_to": int(predicted[t]),
-                    "eef_pos": record.eef_pos[t].round(4).tolist(), "object_pos": record.object_pos[t].round(4).tolist(),
-                    "text": text}
-    last = int(true[-1])
-    return {**base, "kind": "timeout", "step": record.steps, "true_from": last, "true_to": last,
-            "text": f"{record.method} episode {record.index} (policy seed {record.member}, {record.setting}): "
-                    f"did not succeed in {record.steps} steps; it was last in {names[last]}"}
+    changes = np.flatnonzero(true[1:] != true[:-1]) + 1
+    breaks = [int(t) for t in changes if true[t] < true[t - 1] or feasibility[true[t - 1], true[t]] != 0]
+    if not breaks:
+        last = int(true[-1])
+        return {**base, "kind": "timeout", "step": record.steps, "true_from": last, "true_to": last, "breaks": [],
+                "text": f"{head}: did not succeed in {record.steps} steps; it was last in {names[last]}"}
+    t = breaks[-1]
+    a, b = int(true[t - 1]), int(true[t])
+    kind = "setback" if b < a else "skip"
+    where = ", ".join(f"{v:.2f}" for v in record.eef_pos[t])
+    what = ", ".join(f"{v:.2f}" for v in record.object_pos[t])
+    causes = [e["kind"] for e in record.events if e["kind"] in ("push", "gripper_open", "drop") and e["step"] <= t]
+    text = (f"{head}: {kind} {names[a]} -> {names[b]} at step {t}" + (f" ({len(breaks)} in all)" if len(breaks) > 1
+            else "") + f", hand at ({where}), object at ({what}); the classifier saw {names[predicted[t - 1]]} -> "
+            f"{names[predicted[t]]}" + (f"; after {', '.join(causes)}" if causes else "") +
+            f"; the episode ended in {names[int(true[-1])]}")
+    return {**base, "kind": kind, "step": t, "true_from": a, "true_to": b, "breaks": breaks,
+            "predicted_from": int(predicted[t - 1]), "predicted_to": int(predicted[t]),
+            "eef_pos": record.eef_pos[t].round(4).tolist(), "object_pos": record.object_pos[t].round(4).tolist(),
+            "text": text}

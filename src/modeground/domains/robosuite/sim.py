@@ -72,12 +72,15 @@ class StepSignals:
 
 
 class ManipulationSim:
-    def __init__(self, task: ManipulationTask, horizon: int = 2000):
+    """``rendering``: also make the offscreen renderer (headless, ``MUJOCO_GL``), for
+    :meth:`frame`; nothing else needs it."""
+
+    def __init__(self, task: ManipulationTask, horizon: int = 2000, rendering: bool = False):
         suite = import_robosuite()
         self.task = task
         # the env's generator also draws Lift's cube size when the model is built: a fixed
         # seed gives every process (each replay worker) the same model
-        self.env = suite.make(task.env_name, robots="Panda", has_renderer=False, has_offscreen_renderer=False,
+        self.env = suite.make(task.env_name, robots="Panda", has_renderer=False, has_offscreen_renderer=rendering,
                               use_camera_obs=False, use_object_obs=True, control_freq=CONTROL_FREQ, horizon=horizon,
                               ignore_done=True, hard_reset=False, reward_shaping=False, seed=0)
         self.env.reset()
@@ -169,6 +172,10 @@ class ManipulationSim:
         # after mj_step, poses lag the integrated state by one physics step; forward makes
         # what is read now the pose of the state stored now (mj_forward leaves the state be)
         self.env.sim.forward()
+
+    def frame(self, camera: str = "agentview", size: int = 256) -> np.ndarray:
+        """``(size, size, 3) uint8``: the camera's view now, upright."""
+        return np.asarray(self.env.sim.render(width=size, height=size, camera_name=camera))[::-1].copy()
 
     def model_xml(self) -> str:
         return self._xml

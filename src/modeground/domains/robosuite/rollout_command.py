@@ -1,0 +1,62 @@
+"""What ``modeground rollout robosuite`` does with a run folder: read its task, spec and
+grounding, train the policy on its policy demonstrations (made when the run has none), play
+the episodes in the pool and, for one, write a video."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from modeground.domains.robosuite.disturbances import SETTINGS, draw_episodes
+from modeground.domains.robosuite.domain import RobosuiteDomain, RobosuiteSettings
+from modeground.domains.robosuite.policies import (METHODS, PolicySettings, make_policies, play_cell,
+                                                   policy_demonstrations, render_episode, summarise_cell)
+from modeground.errors import InputError
+from modeground.execute import Executor
+from modeground.grounding.fit import load_grounding
+from modeground.io import read_json
+from modeground.llm.planner import LLMConfig
+from modeground.spec import TaskSpec
+
+
+def rollout_run(run: Path, method: str, setting: str, settings: PolicySettings, workers: int,
+                video: Path | None = None, video_episode: int = 0) -> dict:
+    if method not in METHODS:
+        raise InputError(f"option '--policy' is {method!r}; expected one of {', '.join(METHODS)}")
+    if setting not in SETTINGS:
+        raise InputError(f"option '--setting' is {setting!r}; expected one of {', '.join(SETTINGS)}")
+    if video is not None and not 0 <= video_episode < settings.episodes:
+        raise InputError(f"option '--video-episode' is {video_episode}; expected 0..{settings.episodes - 1}")
+    config_path = Path(run) / "config.json"
+    if not config_path.is_file():
+        raise InputError("no config.json here; expected a folder written by 'modeground run robosuite'", str(run))
+    config = read_json(config_path)
+    if config.get("domain") != "robosuite":
+        raise InputError(f"field 'domain' is {config.get('domain')!r}; expected a 'run robosuite' folder",
+                         str(config_path))
+    domain = RobosuiteDomain(RobosuiteSettings.for_task(config["domain_settings"]["task"]))
+    spec = TaskSpec.load(Path(run) / "spec.json")
+    grounding = load_grounding(Path(run) / "model", domain.feature_names, spec)
+    seed = int(config["seed"])
+    executor = Executor(workers)
+    demos = _policy_demos(domain, Path(run), settings, seed, executor)
+    llm = LLMConfig(**config["llm"]) if isinstance(config.get("llm"), dict) else LLMConfig()
+    policy = make_policies(domain, grounding, spec, demos, settings, seed, llm)[method]
+    draws = draw_episodes(seed, settings.episodes, settings.horizon, settings.disturbances)
+    items = [(member, draw) for member in range(settings.seeds) for draw in draws]
+    episodes = play_cell(domain, policy, method, setting, settings, grounding, spec, items, executor)
+    report = {"policy": method, "setting": setting, "episodes": settings.episodes, "seeds": settings.seeds,
+              "seed": seed, **summarise_cell(episodes, settings.seeds, settings.failures_kept),
+              "episode_results": episodes}
+    if video is not None:
+        render_episode(domain, policy, method, setting, settings, grounding, draws[video_episode], 0, video)
+        report["video"] = str(video)
+    return report
+
+
+def _policy_demos(domain, run: Path, settings: PolicySettings, seed: int, executor: Executor) -> list:
+    """The run's policy demonstrations, when 'run --policies' made as many; else new ones."""
+    for path in sorted((run / "policies").glob("*/demos.hdf5")):
+        demos = domain.load_records(path)
+        if len(demos) == settings.demos:
+            return demos
+    return policy_demonstrations(domain, settings.demos, seed, executor)
