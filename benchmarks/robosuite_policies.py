@@ -64,7 +64,9 @@ def show(args) -> None:
     rows = sorted(json.loads(args.out.read_text()), key=lambda r: (r["task"], r["seed"]))
     print("| task | method | clean | perturbed | drop recovery (dropped) | paper clean / perturbed |")
     print("|---|---|---|---|---|---|")
-    cell = lambda block, key: f"{block[key]:.2f} [{block[key + '_ci95'][0]:.2f}, {block[key + '_ci95'][1]:.2f}]"
+    def cell(block: dict, key: str) -> str:
+        return f"{block[key]:.2f} [{block[key + '_ci95'][0]:.2f}, {block[key + '_ci95'][1]:.2f}]"
+
     for r in rows:
         for method in ("bc", "glide_bc"):
             b = r["policies"][method]
@@ -74,10 +76,11 @@ def show(args) -> None:
                   f"{recovery} ({b['dropped']}) | {paper[0]:.2f} / {paper[1]:.2f} |")
     for r in rows:
         p = r["policies"]
-        print(f"{r['task']} {r['seed']}: {p['episodes'] if 'episodes' in p else p['bc']['episodes']} episodes x "
+        print(f"{r['task']} {r['seed']}: {p['bc']['episodes']} episodes x "
               f"{p['bc']['seeds']} seeds per cell, {p['demos']} demos; rollouts {p['rollout_steps']} steps in "
               f"{p['rollout_seconds']:.0f} s = {p['steps_per_second']:.1f} steps/s with {r['workers']} workers "
-              f"(bare simulator {r['bare_steps_per_second']:.1f} steps/s in one process); wall {r['wall_seconds']:.0f} s")
+              f"(bare simulator {r['bare_steps_per_second']:.1f} steps/s in one process); "
+              f"wall {r['wall_seconds']:.0f} s")
 
 
 def main() -> None:

@@ -69,9 +69,10 @@ class Executor:
             yield from (function(context, part) for part in parts)
             return
         mp_context = multiprocessing.get_context("spawn")
+        threads = max(1, (os.cpu_count() or 1) // self.workers)
         try:
             with ProcessPoolExecutor(min(self.workers, len(parts)), mp_context=mp_context, initializer=_start_worker,
-                                     initargs=(function, context, max(1, (os.cpu_count() or 1) // self.workers))) as pool:
+                                     initargs=(function, context, threads)) as pool:
                 yield from pool.map(_run_part, parts)
         except BrokenProcessPool:
             raise RuntimeError(

@@ -4,8 +4,14 @@ import numpy as np
 import pytest
 
 from modeground.metrics import wilson_interval
-from modeground.policies.action_bc import (ActionBC, ActionBCConfig, AttractorSpace, ModeActionBC, mode_attractors,
-                                           near_modes)
+from modeground.policies.action_bc import (
+    ActionBC,
+    ActionBCConfig,
+    AttractorSpace,
+    ModeActionBC,
+    mode_attractors,
+    near_modes,
+)
 from modeground.policies.bc import BCConfig, fit_regressors
 from modeground.spec import TaskSpec
 

@@ -66,6 +66,11 @@ def _recorded_dir(directory: str | Path | None) -> Path:
     return Path(str(resources.files("modeground.llm").joinpath("recorded", "replan")))
 
 
+def _header(text: str) -> dict[str, str]:
+    """``key: value`` lines -> a dict."""
+    return {k.strip(): v.strip() for k, v in (line.split(":", 1) for line in text.splitlines() if ":" in line)}
+
+
 def recorded_reply(task: str, previous: int, current: int, directory: str | Path | None = None) -> tuple[str, str]:
     """The recorded reply for ``task``'s setback ``previous -> current`` (0-based) and its
     file. A file holds entries separated by lines ``---``: a header (``task:`` in the
@@ -74,13 +79,11 @@ def recorded_reply(task: str, previous: int, current: int, directory: str | Path
     situation = f"{previous + 1} -> {current + 1}"
     for path in sorted(folder.glob("*.txt")):
         entries = path.read_text().split("\n---\n")
-        head = dict(line.split(":", 1) for line in entries[0].partition("\n\n")[0].splitlines() if ":" in line)
-        if normalise_task(head.get("task", "")) != normalise_task(task):
+        if normalise_task(_header(entries[0].partition("\n\n")[0]).get("task", "")) != normalise_task(task):
             continue
         for entry in entries:
             header, _, reply = entry.partition("\n\n")
-            fields = {k.strip(): v.strip() for k, v in (line.split(":", 1) for line in header.splitlines() if ":" in line)}
-            if fields.get("situation") == situation:
+            if _header(header).get("situation") == situation:
                 return reply, str(path)
         raise InputError(f"no recorded replanning reply for the setback {situation}", str(path))
     raise InputError(f"no recorded replanning replies for the task {task!r}; ask a live model with "

@@ -82,7 +82,8 @@ def near_modes(modes: np.ndarray, num_modes: int, margin: int) -> np.ndarray:
     return out
 
 
-def mode_attractors(states: list[np.ndarray], modes: list[np.ndarray], space: AttractorSpace) -> list[np.ndarray | None]:
+def mode_attractors(states: list[np.ndarray], modes: list[np.ndarray],
+                    space: AttractorSpace) -> list[np.ndarray | None]:
     """Per mode k the mean point (``space.columns[k]``) at the last state of mode k before a
     later mode first begins, in the demonstrations that make that change; the goal mode's
     at the final state. None for a mode without columns or that no demonstration leaves."""
@@ -112,7 +113,8 @@ class ModeActionBC:
 
     def __init__(self, predict, feasibility: np.ndarray, states: list[np.ndarray], actions: list[np.ndarray],
                  space: AttractorSpace, seeds: list[int], config: ActionBCConfig = ActionBCConfig(), resume=None):
-        self.predict, self.feasibility, self.space, self.config, self.resume = predict, feasibility, space, config, resume
+        self.predict, self.feasibility, self.space, self.config = predict, feasibility, space, config
+        self.resume = resume
         self.num_modes = len(feasibility)
         demo_modes = [predict(s) for s in states]
         x, y = action_pairs(states, actions)

@@ -141,8 +141,8 @@ def test_the_rollout_command_plays_a_run_folders_policy_and_writes_its_video(lif
     from modeground.baselines.kmeans import KMeansSegmenter
     from modeground.cli import app
     from modeground.domains.robosuite.dataset import to_trajectory_set
-    from modeground.llm.planner import LLMConfig, plan_task
     from modeground.llm.backends import make_backend
+    from modeground.llm.planner import plan_task
 
     _, demos = lift
     run = tmp_path / "run"

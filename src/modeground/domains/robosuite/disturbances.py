@@ -8,8 +8,9 @@ Table 3 and the task-level drop of its scooping experiment.
 - **Gripper openings**: at each step an ``open_chance`` chance that the gripper is
   forced open for 5-20 steps; at most one per episode.
 - **Drop** (the ``drop`` setting): once the object is held and lifted the task's
-  ``drop_lift`` above where it started (:class:`~.tasks.ManipulationTask`), the hand is held still and the gripper forced open until the object is out of the hand and
-  falling has stopped (at most ``drop_steps`` steps); once per episode.
+  ``drop_lift`` above where it rested (:class:`~.tasks.ManipulationTask`), the hand is
+  held still and the gripper forced open until the object is out of the hand and falling
+  has stopped (at most ``drop_steps`` steps); once per episode.
 
 Each episode's schedule is drawn up front from its own stream (:func:`draw_episode`), so
 every method meets the same episodes and an episode plays the same in any worker.
@@ -87,5 +88,6 @@ def draw_episode(seed: int, index: int, horizon: int, config: DisturbanceConfig 
                        tuple(_schedule(open_hits, open_lengths, config.max_openings)))
 
 
-def draw_episodes(seed: int, count: int, horizon: int, config: DisturbanceConfig = DisturbanceConfig()) -> list[EpisodeDraw]:
+def draw_episodes(seed: int, count: int, horizon: int,
+                  config: DisturbanceConfig = DisturbanceConfig()) -> list[EpisodeDraw]:
     return [draw_episode(seed, index, horizon, config) for index in range(count)]

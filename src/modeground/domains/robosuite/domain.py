@@ -132,21 +132,26 @@ class RobosuiteDomain(Domain):
     # --- demonstrations -----------------------------------------------------------------
 
     def demonstrations(self, count: int, seed: int, max_tries: int = 3) -> list[Episode]:
-        """``count`` successful scripted demonstrations; each records in its attrs the attempt
-        it was (attempt k places the objects from seed ``seed * 100_000 + k``)."""
-        from modeground.domains.robosuite.scripted import scripted_demo
-
+        """``count`` successful scripted demonstrations, from attempts 0, 1, ... (:meth:`scripted_attempt`)."""
         demos, attempt = [], 0
         while len(demos) < count:
             if attempt >= max_tries * count:
                 raise InputError(f"the scripted {self.task.name} demonstrator succeeded {len(demos)} times "
                                  f"in {attempt} attempts")
-            episode = scripted_demo(self.sim, seed * 100_000 + attempt)
-            episode.attrs["attempt"] = attempt
+            episode = self.scripted_attempt(seed, attempt)
             attempt += 1
             if episode.success:
                 demos.append(episode)
         return demos
+
+    def scripted_attempt(self, seed: int, attempt: int) -> Episode:
+        """The scripted demonstrator's attempt ``attempt`` (objects placed from seed
+        ``seed * 100_000 + attempt``), successful or not, the attempt kept in its attrs."""
+        from modeground.domains.robosuite.scripted import scripted_demo
+
+        episode = scripted_demo(self.sim, seed * 100_000 + attempt)
+        episode.attrs["attempt"] = attempt
+        return episode
 
     def load_demonstrations(self, path: Path) -> list[Episode]:
         """A robomimic low-dim file (ours, or robomimic's own: features are then recomputed

@@ -113,47 +113,45 @@ def policy_demonstrations(domain, count: int, seed: int, executor: Executor) -> 
 
 
 def _scripted_part(domain, attempts: list[tuple[int, int]]) -> list:
-    from modeground.domains.robosuite.scripted import scripted_demo
-
-    out = []
-    for seed, attempt in attempts:
-        episode = scripted_demo(domain.sim, seed * 100_000 + attempt)
-        episode.attrs["attempt"] = attempt
-        out.append(episode)
-    return out
+    return [domain.scripted_attempt(seed, attempt) for seed, attempt in attempts]
 
 
-def make_policies(domain, grounding, spec, demos: list, settings: PolicySettings, seed: int, llm: LLMConfig) -> dict:
+def make_policies(domain, grounding, spec, demos: list, settings: PolicySettings, seed: int, llm: LLMConfig,
+                  methods: tuple[str, ...] = METHODS) -> dict:
+    """``methods`` trained on ``demos``, one network per policy seed (``seed * 1000 + s``)."""
     states, actions = [d.features for d in demos], [d.actions for d in demos]
     seeds = [seed * 1000 + s for s in range(settings.seeds)]
-    space = attractor_space(domain.task, domain.feature_names, spec.goals or ("robot0_eef_pos",) * spec.num_modes,
-                            settings.attractors)
-    replanner = Replanner(spec, llm, Observer(domain.task, domain.feature_names, domain.sim.scene.table_z)) \
-        if settings.replan else None
-    return {"bc": ActionBC(states, actions, seeds, settings.model),
-            "glide_bc": ModeActionBC(grounding.predict, spec.feasibility_matrix(), states, actions, space, seeds,
-                                     settings.model, replanner)}
+    policies = {}
+    if "bc" in methods:
+        policies["bc"] = ActionBC(states, actions, seeds, settings.model)
+    if "glide_bc" in methods:
+        space = attractor_space(domain.task, domain.feature_names,
+                                spec.goals or ("robot0_eef_pos",) * spec.num_modes, settings.attractors)
+        replanner = Replanner(spec, llm, Observer(domain.task, domain.feature_names, domain.sim.scene.table_z)) \
+            if settings.replan else None
+        policies["glide_bc"] = ModeActionBC(grounding.predict, spec.feasibility_matrix(), states, actions, space,
+                                            seeds, settings.model, replanner)
+    return policies
 
 
 @dataclass
 class RolloutJob:
-    """What a worker needs to play episodes of one cell."""
+    """What a worker needs to play episodes: the trained policies by method, and what
+    explains a failure."""
 
     domain: object
-    policy: object
-    method: str
-    setting: str
+    policies: dict
     settings: PolicySettings
     predict: object
     feasibility: np.ndarray
     names: list[str]
 
 
-def _rollout_part(job: RolloutJob, items: list[tuple[int, EpisodeDraw]]) -> list[dict]:
+def _rollout_part(job: RolloutJob, items: list[tuple[str, str, int, EpisodeDraw]]) -> list[dict]:
     sim = job.domain.sim
     out = []
-    for member, draw in items:
-        record = run_episode(sim, job.policy, job.method, job.setting, draw, member, job.settings.horizon,
+    for method, setting, member, draw in items:
+        record = run_episode(sim, job.policies[method], method, setting, draw, member, job.settings.horizon,
                              job.settings.disturbances)
         out.append(episode_summary(record, job, sim.scene))
     return out
@@ -188,18 +186,28 @@ def summarise_cell(episodes: list[dict], seeds: int, kept: int) -> dict:
     return cell
 
 
-def play_cell(domain, policy, method: str, setting: str, settings: PolicySettings, grounding, spec,
-              items: list[tuple[int, EpisodeDraw]], executor: Executor, progress=None) -> list[dict]:
-    """The episode summaries of ``policy`` on ``items`` (policy seed, episode), in the pool;
-    ``progress(name, done, total)`` after each part."""
-    job = RolloutJob(domain, policy, method, setting, settings, grounding.predict, spec.feasibility_matrix(),
+def play_cells(domain, policies: dict, cells: list[tuple[str, str]], settings: PolicySettings, grounding, spec,
+               items: list[tuple[int, EpisodeDraw]], executor: Executor, progress=None):
+    """Plays ``items`` (policy seed, episode) for each ``(method, setting)`` of ``cells`` in
+    one pool (its start-up paid once); yields ``(method, setting, episode summaries,
+    seconds)`` as each cell completes, in order (seconds since the previous one: the first
+    includes the start-up). ``progress(name, done, total)`` after each part."""
+    job = RolloutJob(domain, policies, settings, grounding.predict, spec.feasibility_matrix(),
                      [m.name for m in spec.modes])
+    parts = [[(method, setting, member, draw) for member, draw in part]
+             for method, setting in cells for part in chunks(items, settings.episodes_per_part)]
     episodes: list[dict] = []
-    for part in executor.run(_rollout_part, job, chunks(items, settings.episodes_per_part)):
+    cell = 0
+    clock = time.perf_counter()
+    for part in executor.run(_rollout_part, job, parts):
         episodes += part
+        method, setting = cells[cell]
         if progress:
             progress(f"{method} {setting}", len(episodes), len(items))
-    return episodes
+        if len(episodes) == len(items):
+            now = time.perf_counter()
+            yield method, setting, episodes, now - clock
+            episodes, cell, clock = [], cell + 1, now
 
 
 def evaluate_policies(domain, run, settings: PolicySettings) -> dict:
@@ -219,18 +227,15 @@ def evaluate_policies(domain, run, settings: PolicySettings) -> dict:
     trained = time.perf_counter()
     draws = draw_episodes(seed, settings.episodes, settings.horizon, settings.disturbances)
     items = [(member, draw) for member in range(settings.seeds) for draw in draws]
-    cells: dict[str, dict[str, dict]] = {m: {} for m in METHODS}
-    for method in METHODS:
-        for setting in SETTINGS:
-            path = folder / f"{method}_{setting}.json"
-            if not path.is_file():
-                began = time.perf_counter()
-                episodes = play_cell(domain, policies[method], method, setting, settings, run.grounding, run.spec,
-                                     items, run.executor, run.progress)
-                write_json_atomic(path, {**summarise_cell(episodes, settings.seeds, settings.failures_kept),
-                                         "seconds": time.perf_counter() - began,
-                                         "total_steps": int(sum(e["steps"] for e in episodes))})
-            cells[method][setting] = read_json(path)
+    cell_file = {(m, s): folder / f"{m}_{s}.json" for m in METHODS for s in SETTINGS}
+    missing = [cell for cell, path in cell_file.items() if not path.is_file()]
+    for method, setting, episodes, seconds in play_cells(domain, policies, missing, settings, run.grounding,
+                                                         run.spec, items, run.executor, run.progress):
+        write_json_atomic(cell_file[method, setting], {**summarise_cell(episodes, settings.seeds,
+                                                                        settings.failures_kept),
+                                                       "seconds": seconds,
+                                                       "total_steps": int(sum(e["steps"] for e in episodes))})
+    cells = {m: {s: read_json(cell_file[m, s]) for s in SETTINGS} for m in METHODS}
     steps = sum(c["total_steps"] for m in METHODS for c in cells[m].values())
     rollout_seconds = sum(c["seconds"] for m in METHODS for c in cells[m].values())
     block = {m: method_block(cells[m], settings) for m in METHODS}

@@ -8,8 +8,15 @@ from pathlib import Path
 
 from modeground.domains.robosuite.disturbances import SETTINGS, draw_episodes
 from modeground.domains.robosuite.domain import RobosuiteDomain, RobosuiteSettings
-from modeground.domains.robosuite.policies import (METHODS, PolicySettings, make_policies, play_cell,
-                                                   policy_demonstrations, render_episode, summarise_cell)
+from modeground.domains.robosuite.policies import (
+    METHODS,
+    PolicySettings,
+    make_policies,
+    play_cells,
+    policy_demonstrations,
+    render_episode,
+    summarise_cell,
+)
 from modeground.errors import InputError
 from modeground.execute import Executor
 from modeground.grounding.fit import load_grounding
@@ -40,15 +47,16 @@ def rollout_run(run: Path, method: str, setting: str, settings: PolicySettings, 
     executor = Executor(workers)
     demos = _policy_demos(domain, Path(run), settings, seed, executor)
     llm = LLMConfig(**config["llm"]) if isinstance(config.get("llm"), dict) else LLMConfig()
-    policy = make_policies(domain, grounding, spec, demos, settings, seed, llm)[method]
+    policies = make_policies(domain, grounding, spec, demos, settings, seed, llm, (method,))
     draws = draw_episodes(seed, settings.episodes, settings.horizon, settings.disturbances)
     items = [(member, draw) for member in range(settings.seeds) for draw in draws]
-    episodes = play_cell(domain, policy, method, setting, settings, grounding, spec, items, executor)
+    [(_, _, episodes, _)] = list(play_cells(domain, policies, [(method, setting)], settings, grounding, spec, items,
+                                            executor))
     report = {"policy": method, "setting": setting, "episodes": settings.episodes, "seeds": settings.seeds,
               "seed": seed, **summarise_cell(episodes, settings.seeds, settings.failures_kept),
               "episode_results": episodes}
     if video is not None:
-        render_episode(domain, policy, method, setting, settings, grounding, draws[video_episode], 0, video)
+        render_episode(domain, policies[method], method, setting, settings, grounding, draws[video_episode], 0, video)
         report["video"] = str(video)
     return report
 
