@@ -76,8 +76,8 @@ class Executor:
                 yield from pool.map(_run_part, parts)
         except BrokenProcessPool:
             raise RuntimeError(
-                f"the {self.workers} worker processes could not start or died; a script that runs "
-                "replays in workers must guard its code with 'if __name__ == \"__main__\":' (spawned workers "
+                f"the {self.workers} worker processes could not start or died; a script that runs replays or "
+                "rollouts in workers must guard its code with 'if __name__ == \"__main__\":' (spawned workers "
                 "import the main module again), and its domain must be defined at a module's top level") from None
 
 
