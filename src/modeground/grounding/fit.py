@@ -89,7 +89,8 @@ def load_grounding(directory: str | Path, feature_names: tuple[str, ...], spec: 
     model, saved = load_segmenter(directory)
     spec = spec or saved
     if spec is None:
-        raise InputError("no train.json here to say which spec the model was trained with; give the spec", str(directory))
+        raise InputError("no train.json here to say which spec the model was trained with; give the spec",
+                         str(directory))
     layout = TrajectorySet(np.zeros((1, 1, len(feature_names)), np.float32), np.ones(1, bool),
                            feature_names=tuple(feature_names))
     return Grounding(model, spec, layout.select_features(spec.features).feature_names, tuple(feature_names))

@@ -50,7 +50,8 @@ def lift_height(features):
 def policies(demos):
     states, actions = [d.features for d in demos], [d.actions for d in demos]
     space = attractor_space(LIFT, LIFT.feature_names, ("cube_to_robot0_eef_pos", "robot0_eef_pos", "cube_pos"), "goal")
-    return [ActionBC(states, actions, [0], FAST), ModeActionBC(lift_height, FEASIBILITY, states, actions, space, [0], FAST)]
+    return [ActionBC(states, actions, [0], FAST),
+            ModeActionBC(lift_height, FEASIBILITY, states, actions, space, [0], FAST)]
 
 
 def test_each_policy_runs_an_episode_and_every_method_meets_the_same_pushes(lift):
@@ -96,7 +97,8 @@ def test_a_drop_lets_the_held_object_fall_and_the_failure_names_the_setback(lift
 def test_the_observer_describes_the_state_for_the_replanning_prompt(lift):
     sim, demos = lift
     text = Observer(LIFT, LIFT.feature_names, sim.scene.table_z)(demos[0].features[0])
-    assert text.startswith("the gripper's fingers are 0.04 m apart") and "m above the table" in text and "from the gripper" in text
+    assert text.startswith("the gripper's fingers are 0.04 m apart")
+    assert "m above the table" in text and "from the gripper" in text
 
 
 def test_mode_bars_show_each_steps_mode_so_far_in_its_colour():
@@ -123,8 +125,8 @@ def test_a_rendered_episode_is_written_as_a_video(lift, tmp_path):
     _, demos = lift
     sim = ManipulationSim(LIFT, rendering=True)
     frames: list = []
-    record = run_episode(sim, Replay(demos[0].actions), "replay", "clean", EpisodeDraw(0, demos[0].attrs["seed"], (), ()),
-                         0, 6, DisturbanceConfig(), frames)
+    draw = EpisodeDraw(0, demos[0].attrs["seed"], (), ())
+    record = run_episode(sim, Replay(demos[0].actions), "replay", "clean", draw, 0, 6, DisturbanceConfig(), frames)
     assert len(frames) == record.steps == 6 and frames[0].shape == (256, 256, 3) and frames[0].std() > 0
     write_video(tmp_path / "ep.mp4", with_mode_bars(frames, np.zeros(6, int), np.zeros(6, int), 3))
     video = cv2.VideoCapture(str(tmp_path / "ep.mp4"))
