@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from modeground.policies.bc import BCConfig, fit_regressors
+from modeground.policies.bc import BCConfig, fit_mode_regressors, fit_regressors, mode_datasets
 from modeground.policies.monitor import ModeMonitor
 
 
@@ -120,13 +120,7 @@ class ModeActionBC:
         x, y = action_pairs(states, actions)
         step_modes = np.concatenate(demo_modes)
         near = np.concatenate([near_modes(m, self.num_modes, config.margin) for m in demo_modes])
-        per_mode = [(x[near[:, k]], y[near[:, k]]) for k in range(self.num_modes)]
-        # a mode no demonstration step falls in still gets a policy: every step's
-        per_mode = [(xs, ys) if len(xs) >= 2 else (x, y) for xs, ys in per_mode]
-        member_seeds = [1000 * s + k for s in seeds for k in range(self.num_modes)]
-        self.model = fit_regressors([xs for _ in seeds for xs, _ in per_mode],
-                                    [ys for _ in seeds for _, ys in per_mode], config.bc, member_seeds,
-                                    shared_inputs=x)
+        self.model = fit_mode_regressors(mode_datasets(x, y, near), seeds, config.bc, shared_inputs=x)
         self.attractors = mode_attractors(states, demo_modes, space)
         self.demo_steps = [int((step_modes == k).sum()) for k in range(self.num_modes)]
 

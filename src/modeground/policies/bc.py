@@ -130,6 +130,22 @@ def _set_scales(model: Regressors, x: np.ndarray, y: np.ndarray, mask: np.ndarra
             model.y_scale[h, 0, 0] = float(np.sqrt((y[h, rows] ** 2).sum(-1).mean()).clip(1e-6))
 
 
+def mode_datasets(x: np.ndarray, y: np.ndarray, in_mode: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per mode k the rows ``in_mode[:, k]`` of ``x: (N, D)``, ``y: (N, O)`` (``in_mode: (N, K)
+    bool``); a mode with fewer than 2 rows still gets a policy: every row's."""
+    per_mode = [(x[in_mode[:, k]], y[in_mode[:, k]]) for k in range(in_mode.shape[1])]
+    return [(xs, ys) if len(xs) >= 2 else (x, y) for xs, ys in per_mode]
+
+
+def fit_mode_regressors(per_mode: list[tuple[np.ndarray, np.ndarray]], seeds: list[int], config: BCConfig,
+                        shared_inputs: np.ndarray | None = None) -> Regressors:
+    """One regressor per (training seed, mode) on ``per_mode`` (:func:`mode_datasets`):
+    member ``s * K + k`` for seed index s, initialised from ``1000 * seeds[s] + k``."""
+    return fit_regressors([xs for _ in seeds for xs, _ in per_mode], [ys for _ in seeds for _, ys in per_mode],
+                          config, [1000 * s + k for s in seeds for k in range(len(per_mode))],
+                          shared_inputs=shared_inputs)
+
+
 def demo_pairs(states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``states: (M, T, D)`` -> inputs ``(M*(T-1), D)`` and next-step displacements."""
     return states[:, :-1].reshape(-1, states.shape[-1]), np.diff(states, axis=1).reshape(-1, states.shape[-1])

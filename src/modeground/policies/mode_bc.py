@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from modeground.policies.bc import BCConfig, demo_pairs, fit_regressors
+from modeground.policies.bc import BCConfig, demo_pairs, fit_mode_regressors, mode_datasets
 from modeground.policies.clearance import ClearanceMaps
 from modeground.policies.guard import forward_steps, guard_steps
 from modeground.policies.monitor import track_modes
@@ -73,13 +73,8 @@ class ModeBCPolicy:
         demo_modes = classifier.predict(demos)
         x, y = demo_pairs(demos)
         step_modes = demo_modes[:, :-1].reshape(-1)
-        per_mode = [(x[step_modes == k], y[step_modes == k]) for k in range(self.num_modes)]
-        # A mode no demo step falls in still gets a policy: the whole demo set's.
-        per_mode = [(xs, ys) if len(xs) >= 2 else (x, y) for xs, ys in per_mode]
-        inputs = [xs for _ in seeds for xs, _ in per_mode]
-        targets = [ys for _ in seeds for _, ys in per_mode]
-        member_seeds = [1000 * s + k for s in seeds for k in range(self.num_modes)]
-        self.model = fit_regressors(inputs, targets, config, member_seeds)
+        per_mode = mode_datasets(x, y, step_modes[:, None] == np.arange(self.num_modes))
+        self.model = fit_mode_regressors(per_mode, seeds, config)
         self.attractors = pseudo_attractors(demos, demo_modes, self.num_modes)
         self.trees = [cKDTree(xs) for xs, _ in per_mode]
 
