@@ -2,7 +2,7 @@
 
 import pytest
 
-from modeground.errors import InputError
+from modeground.errors import InputError, LLMError
 from modeground.llm.parse import ReplyError
 from modeground.llm.planner import LLMConfig
 from modeground.llm.replan import Replanner, parse_resume, recorded_reply, replan_messages
@@ -55,3 +55,30 @@ def test_the_recorded_replanner_answers_and_names_a_missing_task():
     other = TaskSpec.chain(3, task="stack the blocks")
     with pytest.raises(InputError, match="no recorded replanning replies for the task 'stack the blocks'"):
         Replanner(other, LLMConfig())(1, 0, None)
+
+
+class Scripted:
+    """A live backend whose replies are given in advance; ``seen`` keeps each prompt."""
+
+    name, model, live = "scripted", "test", True
+
+    def __init__(self, replies):
+        self.replies, self.seen = list(replies), []
+
+    def complete(self, messages):
+        self.seen.append(messages)
+        return self.replies.pop(0)
+
+
+def test_a_live_model_is_asked_again_with_the_parsers_error_then_refused(monkeypatch, tmp_path):
+    backend = Scripted(["step one", "<resume>{'id': 1}</resume>"])
+    monkeypatch.setattr(LLMConfig, "make_backend", lambda self: backend)
+    replanner = Replanner(LIFT, LLMConfig(backend="openai", cache_dir=str(tmp_path)))
+    assert replanner(1, 0, None)[0] == 0
+    repair = backend.seen[1][-1]["content"]
+    assert "no <resume> section" in repair and "Write the <resume> section again" in repair
+    stubborn = Scripted(["no", "still no", "never"])
+    monkeypatch.setattr(LLMConfig, "make_backend", lambda self: stubborn)
+    with pytest.raises(LLMError, match="gave no usable <resume> section: the reply has no <resume> section"):
+        Replanner(LIFT, LLMConfig(backend="openai", cache_dir=str(tmp_path / "other")))(2, 0, None)
+    assert len(stubborn.seen) == 3  # the reply and two repairs

@@ -64,22 +64,45 @@ def plan_task(task: str, features, backend: Backend, cache: ReplyCache | None = 
     if not task.strip():
         raise InputError("the task description is empty")
     messages = plan_messages(task, features, descriptions)
+    try:
+        parsed, replies, source = complete_parsed(backend, cache, messages,
+                                                  lambda reply: parse_reply(reply, features, task=task.strip()),
+                                                  repairs)
+    except ReplyError as err:
+        raise InputError(f"the recorded reply cannot be used: {err}", getattr(backend, "last_path", None)) from None
+    except UnusableReplies as failed:
+        kept = _keep_failed(cache, backend, failed.messages, failed.replies)
+        raise LLMError(f"{backend.name} ({backend.model}) gave no usable plan in {len(failed.replies)} replies; the "
+                       f"last one failed because {failed.error}; {kept}") from None
+    return PlanResult(parsed.spec, parsed.notes, tuple(replies), source)
+
+
+class UnusableReplies(Exception):
+    """A live backend's replies, none of which parsed: ``error`` the last one's, ``messages``
+    the conversation after the last repair request."""
+
+    def __init__(self, error: str, replies: list[str], messages: list):
+        super().__init__(error)
+        self.error, self.replies, self.messages = error, replies, messages
+
+
+def complete_parsed(backend: Backend, cache: ReplyCache | None, messages, parse, repairs: int,
+                    repair_template: str = "repair.md"):
+    """``(parse(reply), replies, source)`` of the first reply that parses. A live backend's
+    reply that raises :class:`ReplyError` goes back with the error (``prompts/repair_template``)
+    up to ``repairs`` times, then :class:`UnusableReplies`; a recorded one's error is raised."""
     replies: list[str] = []
     for _ in range(1 + (repairs if backend.live else 0)):
         reply, source = _complete(backend, cache, messages)
         replies.append(reply)
         try:
-            parsed = parse_reply(reply, features, task=task.strip())
+            return parse(reply), replies, source
         except ReplyError as err:
             if not backend.live:
-                raise InputError(f"the recorded reply cannot be used: {err}", getattr(backend, "last_path", None)) from None
+                raise
             error = str(err)
-            messages = repair_messages(messages, reply, error)
-            continue
-        return PlanResult(parsed.spec, parsed.notes, tuple(replies), source)
-    kept = _keep_failed(cache, backend, messages, replies)
-    raise LLMError(f"{backend.name} ({backend.model}) gave no usable plan in {len(replies)} replies; the last "
-                   f"one failed because {error}; {kept}")
+            messages = repair_messages(messages, reply, error, repair_template)
+    raise UnusableReplies(error, replies, messages)
 
 
 def _complete(backend: Backend, cache: ReplyCache | None, messages) -> tuple[str, str]:

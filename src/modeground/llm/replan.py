@@ -17,8 +17,8 @@ from pathlib import Path
 
 from modeground.errors import InputError, LLMError
 from modeground.llm.parse import ReplyError, _literal, _quote, _section, _step_id
-from modeground.llm.planner import LLMConfig, _complete
-from modeground.llm.prompt import Message, _template, repair_messages
+from modeground.llm.planner import LLMConfig, UnusableReplies, complete_parsed
+from modeground.llm.prompt import Message, _template
 from modeground.llm.recordings import normalise_task
 from modeground.spec import TaskSpec
 
@@ -120,12 +120,12 @@ class Replanner:
                 return parse_resume(reply, self.spec.num_modes)
             except ReplyError as err:
                 raise InputError(f"the recorded replanning reply cannot be used: {err}", path) from None
-        backend, cache = self.llm.make_backend(), self.llm.make_cache()
-        for _ in range(1 + self.llm.repairs):
-            reply, _ = _complete(backend, cache, messages)
-            try:
-                return parse_resume(reply, self.spec.num_modes)
-            except ReplyError as err:
-                error = str(err)
-                messages = repair_messages(messages, reply, error, "replan_repair.md")
-        raise LLMError(f"{backend.name} ({backend.model}) gave no usable <resume> section: {error}")
+        backend = self.llm.make_backend()
+        try:
+            resume, _, _ = complete_parsed(backend, self.llm.make_cache(), messages,
+                                           lambda reply: parse_resume(reply, self.spec.num_modes), self.llm.repairs,
+                                           "replan_repair.md")
+        except UnusableReplies as failed:
+            raise LLMError(f"{backend.name} ({backend.model}) gave no usable <resume> section: "
+                           f"{failed.error}") from None
+        return resume
