@@ -179,9 +179,8 @@ def summarise_cell(episodes: list[dict], seeds: int, kept: int) -> dict:
             "per_seed": per_seed, "mean_steps": float(np.mean([e["steps"] for e in episodes])), "events": counts,
             "failures": [e["failure"] for e in episodes if "failure" in e][:kept]}
     dropped = [e["success"] for e in episodes if e["dropped"]]
-    if any(e["dropped"] for e in episodes) or "drop" in counts:
-        cell.update(dropped=len(dropped), recovered=int(sum(dropped)),
-                    recovery=float(np.mean(dropped)) if dropped else 0.0,
+    if dropped:
+        cell.update(dropped=len(dropped), recovered=int(sum(dropped)), recovery=float(np.mean(dropped)),
                     recovery_ci95=wilson_interval(int(sum(dropped)), len(dropped)))
     return cell
 

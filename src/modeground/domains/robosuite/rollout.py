@@ -72,7 +72,7 @@ def run_episode(sim: ManipulationSim, policy, method: str, setting: str, draw: E
     after ``horizon`` steps. ``frames``: a list the camera's view of each state is added to
     (a simulator made with ``rendering``)."""
     sim.reset(draw.placement)
-    rows: dict[str, list] = {"features": [], "eef_pos": [], "object_pos": [], "contact": []}
+    rows: dict[str, list] = {"features": [], "object_pos": [], "contact": []}
     events: list[dict] = []
     signals = sim.signals()
     policy.reset(np.array([member]), signals.features[None])
@@ -82,7 +82,6 @@ def run_episode(sim: ManipulationSim, policy, method: str, setting: str, draw: E
         if signals.success:
             break
         rows["features"].append(signals.features)
-        rows["eef_pos"].append(sim.raw_poses()["eef_pos"])
         rows["object_pos"].append(signals.object_pos)
         rows["contact"].append(signals.contact)
         if frames is not None:
@@ -101,8 +100,12 @@ def run_episode(sim: ManipulationSim, policy, method: str, setting: str, draw: E
         signals = sim.signals()
     events += [e.to_dict() for e in policy.events(0)]
     events.sort(key=lambda e: e["step"])
-    as_array = {k: np.array(v, dtype=np.float32 if k != "contact" else bool) for k, v in rows.items()}
-    return EpisodeRecord(method, setting, member, draw.index, bool(signals.success), **as_array, events=events)
+    names = sim.task.feature_names
+    features = np.array(rows["features"], np.float32).reshape(-1, len(names))
+    eef = [names.index(f"robot0_eef_pos[{i}]") for i in range(3)]  # the hand's position, read off the features
+    return EpisodeRecord(method, setting, member, draw.index, bool(signals.success), features, features[:, eef],
+                         np.array(rows["object_pos"], np.float32).reshape(-1, 3), np.array(rows["contact"], bool),
+                         events=events)
 
 
 def _perturbed(action: np.ndarray, draw: EpisodeDraw, step: int, config: DisturbanceConfig,
