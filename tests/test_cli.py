@@ -95,6 +95,26 @@ def test_run_nav_writes_results_and_plots(tmp_path):
     assert json.loads((out / "spec.json").read_text())["modes"][1]["name"] == "move_inside_polygon_1"
 
 
+def test_run_nav_spends_a_budget_by_the_sampling_and_refuses_it_beside_explicit_counts(tmp_path):
+    out = tmp_path / "run"
+    result = run("run", "nav", "--modes", 3, "--seed", 1, "--budget", 200, "--sampling", "active",
+                 "--sampling-rounds", 2, "--epochs", 4, "--hypotheses", 2, "--out", out)
+    assert result.exit_code == 0, result.output
+    results = json.loads((out / "results.json").read_text())
+    calls = results["oracle_calls_by_stage"]
+    assert {k: v for k, v in calls.items() if k != "test"} == {"replays": 80, "probes 1": 60, "probes 2": 60}
+    config = json.loads((out / "config.json").read_text())
+    assert config["budget"] == 200 and config["probes"]["aim"] == "uncertainty"
+    assert config["probes"]["measure"] == "auto"
+    for args, message in ((("--budget", 100, "--n-success", 50), "either '--budget'"),
+                          (("--sampling", "active"), "splits a '--budget'"),
+                          (("--budget", 100, "--sampling", "greedy"), "expected one of uniform, active, boundary"),
+                          (("--budget", 100, "--uncertainty", "variance"), "'--uncertainty' is 'variance'")):
+        result = run("run", "nav", "--modes", 3, *args, "--out", tmp_path / "refused")
+        assert result.exit_code == 2 and message in result.output, result.output
+    assert not (tmp_path / "refused").exists()
+
+
 def _bad_task(tmp_path):
     path = tmp_path / "bad_task.json"
     path.write_text(json.dumps({"kind": "polygon-nav", "bounds": [[-8, 8], [-8, 8]],

@@ -96,3 +96,20 @@ def test_the_same_seed_gives_the_same_replays_whatever_the_worker_count(tmp_path
         assert np.array_equal(a.states, b.states) and np.array_equal(a.success, b.success)
     assert one["oracle_calls"] == two["oracle_calls"] >= 300
     assert one["mode_overlap"] == two["mode_overlap"]
+
+
+def test_a_budget_spent_actively_asks_the_oracle_that_often_and_saves_the_uncertainty(tmp_path):
+    from modeground.config import with_budget
+
+    domain = NavDomain(generate_task(3, 1))
+    config = with_budget(replace(small_config(), test=None), 240, "active", rounds=2, first_share=0.5)
+    results = run(domain, config, tmp_path / "run")
+    assert results["oracle_calls"] == 240
+    assert results["oracle_calls_by_stage"] == {"replays": 120, "probes 1": 60, "probes 2": 60}
+    assert results["oracle_seconds"] == pytest.approx(sum(results["oracle_seconds_by_stage"].values()))
+    committee = json.loads((tmp_path / "run" / "probes" / "model_1" / "model.json").read_text())
+    assert committee["heads"] == config.train.hypotheses  # the aiming model kept every hypothesis
+    saved = np.load(tmp_path / "run" / "uncertainty.npz")
+    assert saved["demo_entropy"].shape == (4, 100) and saved["grid_entropy"].shape == (200 * 200,)
+    assert 0 <= np.nanmin(saved["grid_entropy"]) and np.nanmax(saved["grid_entropy"]) <= np.log(3) + 1e-6
+    assert results["uncertainty"]["grid_entropy_max"] == pytest.approx(float(saved["grid_entropy"].max()))

@@ -112,11 +112,20 @@ def ablation_names(value: Optional[str], domain) -> tuple[str, ...]:
 
 
 def finish_run_config(config, domain, seed: int, *, ablations: Optional[str], epochs, hypotheses, restarts,
-                       failure_loss=None, backend: str, model, base_url, demos_file, spec, workers=None, demos=None):
-    """The domain's defaults (``config``) with the options a user gave."""
+                       failure_loss=None, backend: str, model, base_url, demos_file, spec, workers=None, demos=None,
+                       budget=None, sampling="uniform", sampling_rounds=3, uncertainty="auto"):
+    """The domain's defaults (``config``) with the options a user gave; a ``budget`` replaces
+    the domain's replay counts and probe rounds (:func:`modeground.config.with_budget`)."""
     from dataclasses import replace
 
+    from modeground.config import with_budget
     from modeground.llm.planner import LLMConfig
+
+    if budget is not None:
+        config = with_budget(config, budget, sampling, sampling_rounds)
+        config = replace(config, probes=replace(config.probes, measure=uncertainty))
+    elif sampling != "uniform":
+        raise InputError(f"option '--sampling {sampling}' splits a '--budget'; give one")
 
     changes = {"train": train_config(seed, epochs, hypotheses, config.train, failure_loss, restarts),
                "llm": LLMConfig(backend=backend, model=model, base_url=base_url),
@@ -156,3 +165,13 @@ BACKEND_OPTION = typer.Option("recorded", help="who writes the plan: " + BACKEND
 MODEL_OPTION = typer.Option(None, help=MODEL_HELP)
 BASE_URL_OPTION = typer.Option(None, help=BASE_URL_HELP)
 RUN_OUT_OPTION = typer.Option(..., help="run directory (a rerun with the same settings continues it)")
+BUDGET_OPTION = typer.Option(None, min=1, help="oracle calls (labelled replays) the training may use, all kept; "
+                             "replaces the replay counts and probe rounds, split by --sampling")
+SAMPLING_OPTION = typer.Option("uniform", help="how --budget is spent: uniform (every replay uniform), active "
+                               "(40 %% uniform, then rounds aimed where a committee of hypotheses is unsure) or "
+                               "boundary (rounds aimed at the learned boundaries)")
+SAMPLING_ROUNDS_OPTION = typer.Option(3, min=1, help="aimed rounds of --sampling active|boundary")
+UNCERTAINTY_OPTION = typer.Option("auto", help="what --sampling active aims at: outcome (replays whose success "
+                                  "the committee of hypotheses splits on; domains that foresee a replay's states), "
+                                  "disagreement (states whose mode it splits on), entropy (of its beliefs); auto: "
+                                  "outcome where the domain foresees, else disagreement")

@@ -3,7 +3,7 @@ which the command line reads its own from."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 from modeground.errors import InputError
@@ -31,18 +31,42 @@ class ReplayBudget:
             raise InputError(f"a replay budget of {self.count} replays; expected at least 1")
 
 
+AIMS = ("boundary", "uncertainty")
+MEASURES = ("auto", "outcome", "disagreement", "entropy")
+SAMPLINGS = {"uniform": None, "active": "uncertainty", "boundary": "boundary"}  # --sampling -> ProbeRounds.aim
+
+
 @dataclass(frozen=True)
 class ProbeRounds:
-    """Rounds of replays aimed at a trained grounding's boundaries (beyond the paper; the
-    domain says where: :meth:`Domain.probes`). ``training``: ``"fine_tune"`` trains first
-    and fine-tunes after each round (``fine_tune`` settings); ``"retrain"`` trains a model
-    on what there is before each round to aim it, and the final model on everything.
-    ``budget``: each round's replays (None: as many as the domain's probes make)."""
+    """Rounds of replays aimed by a grounding trained on the replays so far (beyond the
+    paper). ``aim``: ``"boundary"``, at the trained grounding's boundaries
+    (:meth:`Domain.probes`); ``"uncertainty"``, where a committee of hypotheses is least
+    sure by ``measure`` (:mod:`modeground.grounding.uncertainty`): of a replay's outcome
+    (``"outcome"``, where the domain foresees its replays' states,
+    :meth:`Domain.foresee`), or of the modes it passes (``"disagreement"``, ``"entropy"``,
+    :meth:`Domain.uncertain_replays`); ``"auto"``: outcome where the domain foresees,
+    else disagreement. ``training``: ``"fine_tune"`` trains first
+    and fine-tunes after each round (``fine_tune`` settings; boundary aims only);
+    ``"retrain"`` trains a model on what there is before each round to aim it, and the
+    final model on everything. ``budget``: each round's replays (None: as many as the
+    domain's probes make)."""
 
     rounds: int = 0
     training: Literal["fine_tune", "retrain"] = "retrain"
     budget: ReplayBudget | None = None
     fine_tune: RefineConfig = field(default_factory=RefineConfig)
+    aim: Literal["boundary", "uncertainty"] = "boundary"
+    measure: Literal["auto", "outcome", "disagreement", "entropy"] = "auto"
+    pool: int = 20  # the outcome measure: uniform candidates drawn per replay it keeps
+
+    def __post_init__(self) -> None:
+        if self.aim not in AIMS:
+            raise InputError(f"probe rounds aimed by {self.aim!r}; expected one of {', '.join(AIMS)}")
+        if self.measure not in MEASURES:
+            raise InputError(f"option '--uncertainty' is {self.measure!r}; expected one of {', '.join(MEASURES)}")
+        if self.aim == "uncertainty" and self.rounds and self.training != "retrain":
+            raise InputError("rounds aimed by uncertainty retrain their aiming committee each round; "
+                             "expected training 'retrain'")
 
 
 @dataclass(frozen=True)
@@ -55,7 +79,8 @@ class RunConfig:
     successful trajectories they are; ``test``: held-out
     replays whose label accuracy is reported; ``spec_file``: a task spec to use instead of
     asking the LLM; ``ablations``: the methods trained beside GLiDE; ``workers``: replay
-    processes; ``part_size``: replays per part file of a resumable stage."""
+    processes; ``part_size``: replays per part file of a resumable stage; ``budget``: the
+    total that :func:`with_budget` split into ``replays`` and ``probes``, for the record."""
 
     seed: int = 0
     demos: int = 6
@@ -70,3 +95,28 @@ class RunConfig:
     ablations: tuple[str, ...] = ()
     workers: int = 1
     part_size: int = 16
+    budget: int | None = None  # the oracle calls of training replays, as with_budget split them (None: not set)
+
+
+def with_budget(config: RunConfig, budget: int, sampling: str = "uniform", rounds: int = 3,
+                first_share: float = 0.4) -> RunConfig:
+    """``config`` spending ``budget`` oracle calls on training replays, every one kept: all on
+    uniform perturbations (``sampling="uniform"``), or ``first_share`` of them uniform and
+    the rest in ``rounds`` equal rounds aimed where a committee is unsure (``"active"``)
+    or at the boundaries (``"boundary"``; see :class:`ProbeRounds`), the uniform round
+    taking the remainder. The
+    domain's aimed replays (:meth:`Domain.aimed_replays`) and held-out test replays are
+    not part of it."""
+    if sampling not in SAMPLINGS:
+        raise InputError(f"option '--sampling' is {sampling!r}; expected one of {', '.join(SAMPLINGS)}")
+    if sampling == "uniform":
+        return replace(config, replays=ReplayBudget(count=budget), probes=replace(config.probes, rounds=0),
+                       budget=budget)
+    first = max(1, round(budget * first_share))
+    per_round = (budget - first) // rounds
+    if per_round < 1:
+        raise InputError(f"a budget of {budget} oracle calls leaves no replay for each of {rounds} rounds after "
+                         f"the first {first}; expected a larger '--budget'")
+    probes = replace(config.probes, rounds=rounds, training="retrain", aim=SAMPLINGS[sampling],
+                     budget=ReplayBudget(count=per_round))
+    return replace(config, replays=ReplayBudget(count=budget - per_round * rounds), probes=probes, budget=budget)

@@ -67,10 +67,18 @@ class GroundTruth(ABC):
         takes states in the domain's full feature layout."""
         return {}
 
+    def uncertainty_maps(self, uncertainty: Callable[[np.ndarray], np.ndarray]) -> dict[str, np.ndarray]:
+        """How unsure the grounding is (``uncertainty(states: (..., D)) -> (...)``, its
+        predictive entropy) over the domain's own evaluation states, by name (2D navigation:
+        its evaluation grid); saved in the run's ``uncertainty.npz`` and given to
+        :meth:`plots`. None by default."""
+        return {}
+
     def plots(self, out: Path, demos, predictions: dict[str, Callable[[np.ndarray], np.ndarray]],
-              metrics: dict[str, dict], replays: TrajectorySet) -> None:
+              metrics: dict[str, dict], replays: TrajectorySet, maps: dict[str, np.ndarray] | None = None) -> None:
         """The domain's own figures of each method's grounding (``predictions``: method name
-        -> predict, as for :meth:`metrics`), written into ``out``."""
+        -> predict, as for :meth:`metrics`; ``maps``: GLiDE's :meth:`uncertainty_maps`),
+        written into ``out``."""
 
 
 class Domain(ABC):
@@ -86,6 +94,7 @@ class Domain(ABC):
     # what '--ablations all' trains beside GLiDE: by default the paper's Fig. 4 c-e and k-means
     ablations: tuple[str, ...] = ("no_counterfactual", "wrong_feasibility", "no_prediction_losses", "kmeans")
     evaluation_settings: tuple[str, ...] = ()  # keys of settings() a rerun may change: they act after training
+    foresees_replays: bool = False            # whether foresee() knows a replay's states before it is replayed
 
     @property
     def feature_names(self) -> tuple[str, ...]:
@@ -119,6 +128,20 @@ class Domain(ABC):
         :meth:`GroundTruth.metrics`): a function ``(count, rng) -> draws`` (``count`` None
         lets the domain decide how many). Only a run with probe rounds asks."""
         raise InputError(f"the {self.name} domain has no probes; run it with 0 probe rounds")
+
+    def foresee(self, demos, draws: Sequence) -> TrajectorySet:
+        """The states replaying ``draws`` will visit, laid out as :meth:`trajectories` lays
+        them out (success unknown: all False), in a domain that knows them before the
+        replay (:attr:`foresees_replays`: a kinematic domain, 2D navigation). Active
+        sampling's outcome measure needs them."""
+        raise InputError(f"the {self.name} domain cannot foresee a replay's states")
+
+    def uncertain_replays(self, uncertainty: Callable[[np.ndarray], np.ndarray], spec: TaskSpec,
+                          demos) -> Callable[[int | None, np.random.Generator], Sequence]:
+        """How to aim replays where a grounding is unsure: ``uncertainty(states: (..., D)) ->
+        (...)`` (states in the domain's full layout; larger: less sure) gives a function
+        ``(count, rng) -> draws``. Only a run whose probe rounds aim by uncertainty asks."""
+        raise InputError(f"the {self.name} domain cannot aim replays by uncertainty; use another '--sampling'")
 
     @abstractmethod
     def replay(self, demos, draws: Sequence) -> Any:

@@ -30,18 +30,26 @@ def save_figure(fig, path: str | Path) -> None:
 
 def plot_method_segmentations(true: np.ndarray, predictions: dict[str, np.ndarray], lengths: np.ndarray,
                               num_modes: int, path: str | Path, mode_names: list[str] | None = None,
-                              demos: int = 4) -> None:
+                              demos: int = 4, entropy: np.ndarray | None = None) -> None:
     """For each of the first ``demos`` demonstrations, the true modes and each method's
     prediction as colour bars (the paper's appendix figure). ``true`` and every
-    prediction are ``(N, T) int``; steps past ``lengths`` are left blank."""
-    rows = ["ground truth", *predictions]
+    prediction are ``(N, T) int``; steps past ``lengths`` are left blank. ``entropy: (N, T)``
+    (the first method's predictive entropy, nats) adds a grey strip under the bars, black
+    at log K (a uniform belief)."""
+    rows = ["ground truth", *predictions] + ([f"{next(iter(predictions))} entropy"] if entropy is not None else [])
     shown = min(demos, len(true))
     fig, axes = plt.subplots(shown, 1, figsize=(9, (0.28 * len(rows) + 0.35) * shown + 0.6), squeeze=False)
     cmap = mode_colors(num_modes)
     for i, ax in enumerate(axes[:, 0]):
         n = int(lengths[i])
         bars = np.stack([true[i, :n]] + [predictions[name][i, :n] for name in predictions]).astype(float)
-        ax.imshow(bars, aspect="auto", cmap=cmap, vmin=0, vmax=num_modes - 1, interpolation="nearest")
+        ax.imshow(bars, aspect="auto", cmap=cmap, vmin=0, vmax=num_modes - 1, interpolation="nearest",
+                  extent=(-0.5, n - 0.5, len(bars) - 0.5, -0.5))
+        if entropy is not None:
+            ax.imshow(entropy[i:i + 1, :n], aspect="auto", cmap="Greys", vmin=0, vmax=np.log(num_modes),
+                      interpolation="nearest", extent=(-0.5, n - 0.5, len(bars) + 0.5, len(bars) - 0.5))
+        ax.set_xlim(-0.5, n - 0.5)
+        ax.set_ylim(len(rows) - 0.5, -0.5)
         ax.set_yticks(range(len(rows)), rows, fontsize=7)
         ax.set_title(f"demonstration {i} ({n} steps)", fontsize=8, loc="left")
         ax.tick_params(axis="x", labelsize=7)

@@ -35,7 +35,8 @@ from modeground.grounding.ablations import check_ablation
 from modeground.grounding.fit import Grounding, fit_grounding
 from modeground.grounding.model import ModeClassifier
 from modeground.grounding.refine import fine_tune
-from modeground.io import json_form, read_json, with_defaults, write_json_atomic
+from modeground.grounding.train import TrainConfig
+from modeground.io import atomic_path, json_form, read_json, with_defaults, write_json_atomic
 from modeground.llm.planner import plan_task
 from modeground.metrics import label_accuracy, mode_accuracy
 from modeground.spec import TaskSpec
@@ -129,10 +130,19 @@ def run(domain: Domain, config: RunConfig, out: str | Path, progress: Progress |
     methods = _ablations(state)
     _evaluate(state, methods)
     state.results.update(domain.extra_results(state))
-    state.results["oracle_calls"] = sum(stage.get("oracle_calls", 0) for stage in state.log.stages.values())
+    state.results.update(oracle_costs(state.log))
     state.results["peak_memory_mb"] = peak_memory_mb()
     write_json_atomic(out / "results.json", state.results)
     return state.results
+
+
+def oracle_costs(log: StageLog) -> dict:
+    """Every labelled replay the run asked for (those a balanced budget left out, and the
+    held-out ``test`` replays, included) and the seconds their stages took, by stage too."""
+    calls = {name: stage["oracle_calls"] for name, stage in log.stages.items() if stage.get("oracle_calls")}
+    seconds = {name: log.stages[name]["seconds"] for name in calls}
+    return {"oracle_calls": sum(calls.values()), "oracle_seconds": sum(seconds.values()),
+            "oracle_calls_by_stage": calls, "oracle_seconds_by_stage": seconds}
 
 
 def plan(domain: Domain, config: RunConfig) -> tuple[TaskSpec, str | None]:
@@ -339,22 +349,59 @@ def _probe_round(state: RunState, round_: int, grounding: Grounding | None) -> T
     path = state.out / "probes" / f"round_{round_}{domain.record_suffix}"
     if path.is_file():
         return domain.trajectories(domain.load_records(path))
-    drawer = domain.probes(grounding.predict, state.spec, state.demos)
+    drawer = _aim(state, grounding)
     records = collect(state, f"probes {round_}", drawer, config.probes.budget, stream(config.seed, "probes", round_),
                       path)
     return None if records is None else domain.trajectories(records)
+
+
+def _aim(state: RunState, grounding: Grounding):
+    """The drawer ``(count, rng) -> draws`` of a round's replays, aimed by ``grounding`` as
+    the probe rounds' ``aim`` and ``measure`` say."""
+    rounds, domain, demos = state.config.probes, state.domain, state.demos
+    if rounds.aim == "boundary":
+        return domain.probes(grounding.predict, state.spec, demos)
+    foresees = domain.foresees_replays
+    measure = ("outcome" if foresees else "disagreement") if rounds.measure == "auto" else rounds.measure
+    if measure != "outcome":
+        return domain.uncertain_replays(lambda states: grounding.uncertainty(states, measure), state.spec, demos)
+    if not foresees:
+        raise InputError(f"the {domain.name} domain cannot foresee a replay's states, which the outcome measure "
+                         "needs; use '--uncertainty disagreement' or 'entropy'")
+
+    def draw(count: int, rng: np.random.Generator):
+        """The ``count`` of ``rounds.pool`` times as many uniform draws whose outcome the
+        hypotheses split on most evenly (ties in a random order), in the pool's order."""
+        pool = domain.draw_replays(demos, count * rounds.pool, rng)
+        split = grounding.outcome_disagreement(domain.foresee(demos, pool))
+        order = np.lexsort((rng.random(len(split)), -split))
+        return take(pool, np.sort(order[:count]))
+
+    return draw
+
+
+def take(draws: Sequence, index: np.ndarray) -> Sequence:
+    """The draws at ``index``: an array's rows, or a list's items."""
+    return draws[index] if isinstance(draws, np.ndarray) else [draws[int(i)] for i in index]
+
+
+def _aiming_config(config: RunConfig) -> TrainConfig:
+    """What trains the grounding that aims a round: the run's training, as a committee of
+    every hypothesis where the round aims by uncertainty."""
+    return replace(config.train, committee=True, restarts=1) if config.probes.aim == "uncertainty" else config.train
 
 
 def _retrain_rounds(state: RunState) -> None:
     """Each round: GLiDE trained on everything so far (``out/probes/model_R``) aims the
     round's probes, which join the training data."""
     config, probes = state.config, []
+    aiming = _aiming_config(config)
     for round_ in range(1, config.probes.rounds + 1):
         grounding = None
         if not (state.out / "probes" / f"round_{round_}{state.domain.record_suffix}").is_file():
-            grounding, _ = fit_grounding(state.spec, state.data, config.train, state.out / "probes" / f"model_{round_}",
+            grounding, _ = fit_grounding(state.spec, state.data, aiming, state.out / "probes" / f"model_{round_}",
                                          resume=True, progress=state.tick(f"probes {round_}: GLiDE",
-                                                                          config.train.total_epochs))
+                                                                          aiming.total_epochs))
         round_data = _probe_round(state, round_, grounding)
         if round_data is not None:
             probes.append(round_data)
@@ -432,11 +479,31 @@ def _evaluate(state: RunState, methods: dict[str, Grounding]) -> None:
             found.update(truth.metrics(grounding.predict))
         metrics[name] = found
         (state.results if name == "GLiDE" else state.results["ablations"][name]).update(found)
+    demo_entropy, maps = _uncertainty(state, demo_set, truth)
     plots.plot_method_segmentations(true_modes, segmentations, demo_set.lengths, state.spec.num_modes,
                                     state.out / "segmentation.png", [m.name for m in state.spec.modes],
-                                    min(len(demo_set), 6))
+                                    min(len(demo_set), 6), entropy=demo_entropy)
     if truth is not None:
-        truth.plots(state.out, state.demos, {name: g.predict for name, g in methods.items()}, metrics, state.data)
+        truth.plots(state.out, state.demos, {name: g.predict for name, g in methods.items()}, metrics, state.data,
+                    maps)
+
+
+def _uncertainty(state: RunState, demo_set: TrajectorySet, truth) -> tuple[np.ndarray | None, dict]:
+    """GLiDE's predictive entropy (nats) of every demonstration step, ``(N, T)`` (NaN past
+    each end), and of the domain's evaluation states (:meth:`GroundTruth.uncertainty_maps`),
+    saved in ``uncertainty.npz``; their means and maxima go to the results. Nothing for a
+    grounding without beliefs."""
+    grounding = state.grounding
+    if not isinstance(grounding.model, ModeClassifier):
+        return None, {}
+    demo_entropy = np.where(demo_set.mask, grounding.uncertainty(demo_set.states, "entropy"), np.nan)
+    maps = truth.uncertainty_maps(lambda states: grounding.uncertainty(states, "entropy")) if truth else {}
+    arrays = {"demo_entropy": demo_entropy.astype(np.float32), **{k: v.astype(np.float32) for k, v in maps.items()}}
+    with atomic_path(state.out / "uncertainty.npz") as tmp:
+        np.savez_compressed(tmp, **arrays)
+    state.results["uncertainty"] = {f"{name}_{stat}": float(fn(values)) for name, values in arrays.items()
+                                    for stat, fn in (("mean", np.nanmean), ("max", np.nanmax))}
+    return demo_entropy, maps
 
 
 def peak_memory_mb() -> float:

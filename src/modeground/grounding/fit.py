@@ -17,6 +17,7 @@ from modeground.errors import InputError
 from modeground.grounding.ablations import ablate
 from modeground.grounding.model import ModeClassifier
 from modeground.grounding.train import TrainConfig, train_classifier
+from modeground.grounding.uncertainty import Measure, outcome_disagreement, uncertainty
 from modeground.io import write_json_atomic
 from modeground.spec import TaskSpec
 
@@ -38,10 +39,28 @@ class Grounding:
 
     def predict(self, states: np.ndarray) -> np.ndarray:
         """``states: (..., D)`` in the full layout -> ``(...) int64`` modes."""
+        return self.model.predict(self._own_columns(states))
+
+    def uncertainty(self, states: np.ndarray, measure: Measure = "entropy") -> np.ndarray:
+        """``states: (..., D)`` in the full layout -> ``(...) float32``, how unsure the
+        classifier is of each state's mode (:mod:`~modeground.grounding.uncertainty`)."""
+        if not isinstance(self.model, ModeClassifier):
+            raise InputError(f"a {type(self.model).__name__} has no mode beliefs to be unsure of")
+        return uncertainty(self.model, self._own_columns(states), measure)
+
+    def outcome_disagreement(self, trajectories: TrajectorySet) -> np.ndarray:
+        """``(N,)`` how evenly the classifier's hypotheses split on whether each of
+        ``trajectories`` (the full layout) succeeds (:func:`~modeground.grounding.uncertainty.outcome_disagreement`)."""
+        if not isinstance(self.model, ModeClassifier):
+            raise InputError(f"a {type(self.model).__name__} has no hypotheses to disagree")
+        return outcome_disagreement(self.model, self._own_columns(trajectories.states), trajectories.lengths,
+                                    self.spec.feasibility_matrix())
+
+    def _own_columns(self, states: np.ndarray) -> np.ndarray:
         if self.columns == self.feature_names:
-            return self.model.predict(states)
+            return states
         index = [self.feature_names.index(name) for name in self.columns]
-        return self.model.predict(np.asarray(states)[..., index])
+        return np.asarray(states)[..., index]
 
 
 def fit_grounding(spec: TaskSpec, data: TrajectorySet, config: TrainConfig, out: str | Path,

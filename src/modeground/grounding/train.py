@@ -14,6 +14,9 @@ What the paper leaves open, chosen by measurement (history/nav-measurements.md, 
   (its Adam moments carried over) with a cosine learning-rate decay to ``epochs``.
 - *Initial-mode prior* (``weights.initial_mode_prior``): see ``losses.initial_mode_prior``;
   evaluated on points drawn uniformly from the box the training states span.
+- *Committee* (``committee``): no race; every hypothesis trains to the end and the model
+  keeps them all, so that their disagreement can say where the labels leave the
+  grounding open (``grounding.uncertainty``); head 0 predicts.
 - *Restarts* (``restarts``, default 1): independent races trained to the end, the one
   with the lowest final training loss kept; see ``train_classifier``.
 - Mini-batches of trajectories: on a CPU the same wall time buys ~10x the updates of
@@ -41,13 +44,18 @@ from safetensors.torch import load_file, save_file
 
 from modeground.data import TrajectorySet
 from modeground.errors import InputError
-from modeground.metrics import predicted_success
-from modeground.grounding.losses import (LossWeights, dynamics_steps, initial_mode_prior, outcome_loss, outcome_rates,
-                                         total_loss)
+from modeground.grounding.losses import (
+    LossWeights,
+    dynamics_steps,
+    initial_mode_prior,
+    outcome_loss,
+    outcome_rates,
+    total_loss,
+)
 from modeground.grounding.model import ClassifierConfig, DynamicsModel, ModeClassifier
 from modeground.io import atomic_path, json_form, with_defaults, write_json_atomic
+from modeground.metrics import predicted_success
 from modeground.nn import pick_device
-
 
 EVAL_CHUNK = 1000  # trajectories per forward pass when the whole training set is evaluated
 
@@ -73,6 +81,7 @@ class TrainConfig:
     dynamics_sees_state: bool = True  # psi of the state too (False: the paper's); see DynamicsModel
     race_by: Literal["labels", "loss"] = "labels"  # what keeps a hypothesis; see Trainer._keep_best
     restarts: int = 1  # independent races trained to the end; see train_classifier
+    committee: bool = False  # every hypothesis trained to the end and kept (no race): see grounding.uncertainty
     checkpoint_every: int = 25
     seed: int = 0
 
@@ -296,11 +305,11 @@ class Trainer:
     def run(self, resume: bool = False, progress: Callable[[int, dict], None] | None = None) -> ModeClassifier:
         if resume and self.workdir and (self.workdir / "train_state.json").is_file():
             self._load_state()
-        finished_before = self.epoch >= self.config.epochs and self.kept_head is not None
+        finished_before = self.epoch >= self.config.epochs and (self.kept_head is not None or self.config.committee)
         if finished_before:
             self.started = time.perf_counter()  # reading finished work back is not part of its time
         while self.epoch < self.config.epochs:
-            if self.epoch == self.config.race_epochs and self.kept_head is None:
+            if self.epoch == self.config.race_epochs and self.kept_head is None and not self.config.committee:
                 self._keep_best()
             stats = self._train_epoch()
             self.epoch += 1
@@ -308,7 +317,7 @@ class Trainer:
                 progress(self.epoch, stats)
             if self.workdir and self.epoch % self.config.checkpoint_every == 0 and self.epoch < self.config.epochs:
                 self._save_state()
-        if self.kept_head is None:
+        if self.kept_head is None and not self.config.committee:
             self._keep_best()
         # the last checkpoint, whatever checkpoint_every is, so that a rerun finds the work done
         if self.workdir and not finished_before:

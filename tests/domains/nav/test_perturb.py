@@ -2,10 +2,16 @@ import numpy as np
 import pytest
 
 from modeground.domains.nav.demos import scripted_demos
-from modeground.domains.nav.generator import generate_task
-from modeground.domains.nav.probes import boundary_points, boundary_sides
 from modeground.domains.nav.domain import augment
-from modeground.domains.nav.perturb import BoundaryProbes, perturb_detour, perturb_impulse, perturb_probe, probe_contexts
+from modeground.domains.nav.generator import generate_task
+from modeground.domains.nav.perturb import (
+    BoundaryProbes,
+    perturb_detour,
+    perturb_impulse,
+    perturb_probe,
+    probe_contexts,
+)
+from modeground.domains.nav.probes import boundary_points, boundary_sides
 from modeground.spec import TaskSpec
 
 
@@ -83,3 +89,40 @@ def test_probes_jump_to_a_boundary_point_from_a_context_that_decides_it(setting)
     # entered from the context and left to it again?
     assert np.array_equal(task.success(replays[rows]), round_trip[context, point])
     assert 0.2 < task.success(replays).mean() < 0.8
+
+
+def test_uncertain_points_are_drawn_where_the_weight_is_and_uniformly_without_any():
+    from modeground.domains.nav.probes import uncertain_points
+
+    points = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
+    rng = np.random.default_rng(0)
+    drawn = uncertain_points(points, np.array([0.0, 0.0, 3.0, 0.0]), rng, 200, np.array([0.5, 0.5]))
+    assert np.all(np.abs(drawn - [0.0, 1.0]) <= 0.25)  # inside the one weighted point's cell
+    spread = uncertain_points(points, np.zeros(4), rng, 400, np.array([0.5, 0.5]))
+    nearest = np.abs(spread[:, None] - points[None]).sum(-1).argmin(1)
+    assert np.bincount(nearest, minlength=4).min() > 60
+
+
+def test_a_detour_given_its_targets_passes_through_them():
+    demos = np.linspace([0.0, 0.0], [1.0, 0.0], 20)[None].astype(np.float32)
+    targets = np.array([[0.5, 3.0], [0.2, -2.0]])
+    replays = perturb_detour(demos, np.random.default_rng(1), 2, np.array([[-5.0, 5.0], [-5.0, 5.0]]), targets)
+    for replay, target in zip(replays, targets):
+        assert np.abs(replay[:, 1]).max() <= abs(target[1]) + 1e-6
+        assert np.abs(replay[:, 1]).max() > 0.3 * abs(target[1])  # it heads for the target, not elsewhere
+
+
+def test_replays_aimed_by_uncertainty_detour_to_where_the_grounding_is_unsure():
+    from modeground.domains.nav.domain import NavDomain
+
+    task = generate_task(3, 0)
+    domain = NavDomain(task)
+    demos = domain.demonstrations(4, 0)
+    edge = task.bounds[0, 0] + 1.5  # the grounding is unsure left of here, where no demonstration goes
+    assert demos.states[..., 0].min() > edge + 1.0
+    draw = domain.uncertain_replays(lambda states: (states[..., 0] < edge).astype(np.float32), task.spec(), demos)
+    replays = draw(50, np.random.default_rng(0))
+    assert replays.shape == (50, *demos.states.shape[1:])
+    uniform = domain.draw_replays(demos, 50, np.random.default_rng(0))
+    reach, reach_uniform = (r[..., 0].min(axis=1) < edge + 1.0 for r in (replays, uniform))
+    assert reach.mean() > 0.8 > 0.3 > reach_uniform.mean()  # the detours head into the unsure strip

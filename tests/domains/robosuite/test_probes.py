@@ -5,8 +5,14 @@ from __future__ import annotations
 import numpy as np
 
 from modeground.domains.robosuite.episode import Episode
-from modeground.domains.robosuite.probes import ProbeConfig, plan_push_releases, plan_release_probes
-from modeground.domains.robosuite.replay import Path, ReplayConfig, plan_replays, release_onset
+from modeground.domains.robosuite.probes import (
+    ProbeConfig,
+    perturbation_span,
+    pick_uncertain,
+    plan_push_releases,
+    plan_release_probes,
+)
+from modeground.domains.robosuite.replay import Path, Perturbation, ReplayConfig, plan_replays, release_onset
 
 
 def _toggled(gripper: list[float], **perturbation) -> Episode:
@@ -102,3 +108,21 @@ def test_push_releases_sit_at_the_end_of_each_hold():
     assert all(p.kind == "push+release" and p.toggle_start == -1 for _, p in plan)
     assert plan == plan_push_releases([path, never, short], config, replay_config, seed=0)
     assert plan != plan_push_releases([path, never, short], config, replay_config, seed=1)
+
+
+def test_a_perturbation_spans_its_detour_impulse_and_toggle():
+    assert perturbation_span(Perturbation(kind="detour", start=5, end=20)) == (5, 20)
+    assert perturbation_span(Perturbation(kind="impulse", start=5, steps=12)) == (5, 17)
+    assert perturbation_span(Perturbation(kind="gripper", toggle_start=30, toggle_steps=6)) == (30, 36)
+    assert perturbation_span(Perturbation(kind="detour+gripper", start=5, end=9, toggle_start=30,
+                                          toggle_steps=6)) == (5, 36)
+
+
+def test_replays_aimed_by_uncertainty_act_where_the_grounding_is_unsure():
+    unsure = [np.zeros(100), np.zeros(100)]
+    unsure[1][40:45] = 1.0  # demonstration 1 is unsure around step 42 only
+    pool = [(d, Perturbation(kind="gripper", toggle_start=s, toggle_steps=3)) for d in (0, 1) for s in range(0, 97, 3)]
+    picked = pick_uncertain(pool, unsure, 2, np.random.default_rng(0))
+    assert len(picked) == 2 and len(set(map(id, picked))) == 2
+    assert all(d == 1 and 37 <= p.toggle_start <= 44 for d, p in picked)
+    assert [pool.index(x) for x in picked] == sorted(pool.index(x) for x in picked)  # the pool's order

@@ -13,6 +13,7 @@ from modeground.cli_support import (
     ABLATIONS_HELP,
     BACKEND_OPTION,
     BASE_URL_OPTION,
+    BUDGET_OPTION,
     DEMOS_FILE_HELP,
     EPOCHS_OPTION,
     FAILURE_LOSS_HELP,
@@ -20,7 +21,10 @@ from modeground.cli_support import (
     MODEL_OPTION,
     RESTARTS_OPTION,
     RUN_OUT_OPTION,
+    SAMPLING_OPTION,
+    SAMPLING_ROUNDS_OPTION,
     SPEC_OPTION,
+    UNCERTAINTY_OPTION,
     console,
     finish_run_config,
     print_run,
@@ -155,6 +159,8 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
                                                         "each followed by fine-tuning (beyond the paper; 0: the "
                                                         f"paper's single round; default "
                                                         f"{NAV_RUN.probes.rounds})"),
+            budget: Optional[int] = BUDGET_OPTION, sampling: str = SAMPLING_OPTION,
+            sampling_rounds: int = SAMPLING_ROUNDS_OPTION, uncertainty: str = UNCERTAINTY_OPTION,
             spec: Optional[Path] = SPEC_OPTION,
             backend: str = BACKEND_OPTION,
             model: Optional[str] = MODEL_OPTION,
@@ -174,14 +180,17 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
         policy = replace(settings.policy, episodes=episodes or settings.policy.episodes,
                          seeds=policy_seeds or settings.policy.seeds)
         domain = NavDomain(nav, replace(settings, policies=policies, policy=policy))
-        budget = ReplayBudget(successes=n_success or defaults.replays.successes,
+        if budget is not None and (n_success or n_fail or refine_rounds is not None):
+            raise InputError("give either '--budget' or '--n-success'/'--n-fail'/'--refine-rounds'")
+        counts = ReplayBudget(successes=n_success or defaults.replays.successes,
                               failures=n_fail or defaults.replays.failures)
         rounds = defaults.probes.rounds if refine_rounds is None else refine_rounds
-        config = replace(defaults, replays=budget, probes=replace(defaults.probes, rounds=rounds, budget=budget))
+        config = replace(defaults, replays=counts, probes=replace(defaults.probes, rounds=rounds, budget=counts))
         config = finish_run_config(config, domain, seed, ablations=ablations, epochs=epochs, hypotheses=hypotheses,
                                     restarts=restarts, failure_loss=failure_loss, backend=backend, model=model,
                                     base_url=base_url, demos_file=demos_file, spec=spec, demos=demos,
-                                    workers=workers)
+                                    workers=workers, budget=budget, sampling=sampling,
+                                    sampling_rounds=sampling_rounds, uncertainty=uncertainty)
         results = run_with_progress(domain, config, out)
     print_run(results, out, ("mode_overlap", "mode_miou", "label_accuracy", "train_seconds"), "mode_overlap",
                "_overlap")

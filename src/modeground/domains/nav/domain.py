@@ -19,7 +19,7 @@ from modeground.domains.nav.demos import scripted_demos
 from modeground.domains.nav.evaluation import mode_miou
 from modeground.domains.nav.perturb import KINDS, BoundaryProbes, perturb_detour, perturb_impulse, perturb_probe
 from modeground.domains.nav.policies import PolicyEvalConfig
-from modeground.domains.nav.probes import boundary_points, boundary_sides
+from modeground.domains.nav.probes import boundary_points, boundary_sides, uncertain_points
 from modeground.domains.nav.task import PolygonTask
 from modeground.errors import InputError
 from modeground.grounding.train import TrainConfig, with_failure_loss
@@ -59,6 +59,7 @@ class NavDomain(TrajectoryDomain):
     features = FEATURES
     perturbations = KINDS
     evaluation_settings = ("policies", "policy")
+    foresees_replays = True
 
     def __init__(self, task: PolygonTask, settings: NavSettings = NavSettings()):
         self.task, self.config = task, settings
@@ -124,6 +125,19 @@ class NavDomain(TrajectoryDomain):
                               spec.feasibility_matrix())
         return lambda count, rng: perturb_probe(demos.states, rng, count, self.task.bounds, aims)
 
+    def foresee(self, demos: TrajectorySet, draws: np.ndarray) -> TrajectorySet:
+        """A drawn path is the replay's states."""
+        return TrajectorySet(draws, np.zeros(len(draws), bool), feature_names=demos.feature_names)
+
+    def uncertain_replays(self, uncertainty, spec: TaskSpec, demos: TrajectorySet):
+        """Detours whose Z is a grid point drawn in proportion to the grounding's
+        uncertainty there (:func:`~.probes.uncertain_points`)."""
+        xs, ys, grid = self.task.grid()
+        weights, spacing = uncertainty(grid), np.array([xs[1] - xs[0], ys[1] - ys[0]])
+        bounds = self.task.bounds
+        return lambda count, rng: perturb_detour(demos.states, rng, count, bounds, np.clip(
+            uncertain_points(grid, weights, rng, count, spacing), bounds[:, 0], bounds[:, 1]))
+
     def replay(self, demos: TrajectorySet, draws: np.ndarray) -> TrajectorySet:
         return TrajectorySet(draws, self.task.success(draws), feature_names=demos.feature_names)
 
@@ -160,17 +174,22 @@ class NavGroundTruth(GroundTruth):
         return {"mode_overlap": mode_overlap(predicted, truth),
                 "mode_miou": mode_miou(predicted, truth, self.num_modes)}
 
-    def plots(self, out: Path, demos: TrajectorySet, predictions, metrics, replays: TrajectorySet) -> None:
+    def uncertainty_maps(self, uncertainty) -> dict[str, np.ndarray]:
+        """``grid_entropy: (R*R,)`` over the evaluation grid (row-major in y)."""
+        return {"grid_entropy": uncertainty(self.task.grid()[2])}
+
+    def plots(self, out: Path, demos: TrajectorySet, predictions, metrics, replays: TrajectorySet,
+              maps: dict[str, np.ndarray] | None = None) -> None:
         from modeground.domains.nav import plots
 
         _, _, grid = self.task.grid()
-        maps = {name: (predict(grid), metrics[name]["mode_overlap"]) for name, predict in predictions.items()}
+        found = {name: (predict(grid), metrics[name]["mode_overlap"]) for name, predict in predictions.items()}
         plots.plot_task(self.task, demos.states, out / "task.png")
         plots.plot_replays(self.task, replays.states, replays.success, out / "replays.png")
-        plots.plot_mode_map(self.task, maps["GLiDE"][0], out / "mode_map.png", metrics["GLiDE"]["mode_overlap"],
-                            metrics["GLiDE"]["mode_miou"])
-        if len(maps) > 1:
-            plots.plot_mode_maps(self.task, maps, out / "ablations.png")
+        plots.plot_mode_map(self.task, found["GLiDE"][0], out / "mode_map.png", metrics["GLiDE"]["mode_overlap"],
+                            metrics["GLiDE"]["mode_miou"], entropy=(maps or {}).get("grid_entropy"))
+        if len(found) > 1:
+            plots.plot_mode_maps(self.task, found, out / "ablations.png")
 
 
 @dataclass

@@ -17,18 +17,20 @@ import numpy as np
 KINDS = ("detour", "impulse", "mixed")
 
 
-def perturb_detour(demos: np.ndarray, rng: np.random.Generator, n: int, bounds: np.ndarray) -> np.ndarray:
+def perturb_detour(demos: np.ndarray, rng: np.random.Generator, n: int, bounds: np.ndarray,
+                   targets: np.ndarray | None = None) -> np.ndarray:
     """``demos: (M, T, D)`` -> ``(n, T, D)`` replays with one X-Z-Y detour each.
 
     The replay keeps the demo's clock: the steps between X and Y now follow X -> Z -> Y,
     equally spaced along it, so a short X..Y span with a far Z makes long jumps.  Such
     jumps test direct transitions between distant states, which is what pins the mode
-    boundaries of a fully actuated system (paper Fig. 3b).  Z is uniform in ``bounds``."""
+    boundaries of a fully actuated system (paper Fig. 3b).  Z is uniform in ``bounds``,
+    or ``targets: (n, D)`` where given (active sampling)."""
     m, t, d = demos.shape
     source = demos[rng.integers(m, size=n)]
     x = rng.integers(0, t - 2, size=n)
     y = x + 2 + (rng.random(n) * (t - 2 - x)).astype(int)  # uniform in x+2 .. T-1: a step lands inside
-    z = rng.uniform(bounds[:, 0], bounds[:, 1], size=(n, d))
+    z = rng.uniform(bounds[:, 0], bounds[:, 1], size=(n, d)) if targets is None else np.asarray(targets)
     rows = np.arange(n)
     start, end = source[rows, x], source[rows, y]
     first, second = np.linalg.norm(z - start, axis=1), np.linalg.norm(end - z, axis=1)

@@ -52,14 +52,24 @@ def plot_replays(task: PolygonTask, states: np.ndarray, success: np.ndarray, pat
 
 
 def plot_mode_map(task: PolygonTask, predicted: np.ndarray, path: str | Path, overlap: float, miou: float,
-                  title: str = "learned", resolution: int = 200) -> None:
-    """The learned mode map ``predicted: (R*R,)`` beside the ground truth."""
-    fig, axes = plt.subplots(1, 2, figsize=(10, 5))
+                  title: str = "learned", resolution: int = 200, entropy: np.ndarray | None = None) -> None:
+    """The learned mode map ``predicted: (R*R,)`` beside the ground truth; given the
+    classifier's predictive ``entropy: (R*R,)`` (nats), a third panel with the learned map
+    faded to white where it is unsure (white: log K, a uniform belief)."""
+    fig, axes = plt.subplots(1, 2 if entropy is None else 3, figsize=(10 if entropy is None else 15, 5))
     _, _, grid = task.grid(resolution)
     _draw_modes(axes[0], task, task.true_modes(grid), resolution)
     axes[0].set_title("ground truth")
     _draw_modes(axes[1], task, predicted, resolution)
     axes[1].set_title(f"{title}: overlap {overlap:.3f}, mIoU {miou:.3f}")
+    if entropy is not None:
+        _draw_modes(axes[2], task, predicted, resolution)
+        fade = np.clip(entropy / np.log(task.num_modes), 0.0, 1.0).reshape(resolution, resolution)
+        white = np.ones((resolution, resolution, 4))
+        white[..., 3] = fade
+        (x0, x1), (y0, y1) = task.bounds
+        axes[2].imshow(white, origin="lower", extent=(x0, x1, y0, y1), interpolation="nearest")
+        axes[2].set_title(f"{title}, faded by entropy (max {float(entropy.max()):.2f} nats)")
     save_figure(fig, path)
 
 

@@ -1,6 +1,7 @@
-"""Where the 2D task's learned boundaries lie on the evaluation grid: the points that
-boundary probes (``perturb.perturb_probe``) jump to, found from the classifier's own
-predictions (no ground truth)."""
+"""Where to aim the 2D task's replays, found from the classifier alone (no ground truth):
+its learned boundaries on the evaluation grid, the points that boundary probes
+(``perturb.perturb_probe``) jump to, and the grid points it is unsure of, where active
+sampling's detours go (:func:`uncertain_points`)."""
 
 from __future__ import annotations
 
@@ -29,3 +30,14 @@ def boundary_sides(predicted: np.ndarray) -> np.ndarray:
     other = _other_mode(predicted)
     edge = other >= 0
     return np.stack([predicted[edge], other[edge]], axis=1)
+
+
+def uncertain_points(points: np.ndarray, weights: np.ndarray, rng: np.random.Generator, n: int,
+                     spacing: np.ndarray) -> np.ndarray:
+    """``n`` points drawn from the grid ``points: (P, D)`` with probabilities in proportion to
+    ``weights: (P,)`` (uniformly where every weight is 0), each moved uniformly within its
+    grid cell (``spacing: (D,)``) -> ``(n, D)``."""
+    weights = np.clip(np.asarray(weights, np.float64), 0.0, None)
+    p = weights / weights.sum() if weights.sum() > 0 else None
+    pick = rng.choice(len(points), size=n, p=p)
+    return points[pick] + (rng.random((n, points.shape[1])) - 0.5) * spacing

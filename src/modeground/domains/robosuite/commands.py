@@ -13,13 +13,17 @@ from modeground.cli_support import (
     ABLATIONS_HELP,
     BACKEND_OPTION,
     BASE_URL_OPTION,
+    BUDGET_OPTION,
     DEMOS_FILE_HELP,
     EPOCHS_OPTION,
     HYPOTHESES_OPTION,
     MODEL_OPTION,
     RESTARTS_OPTION,
     RUN_OUT_OPTION,
+    SAMPLING_OPTION,
+    SAMPLING_ROUNDS_OPTION,
     SPEC_OPTION,
+    UNCERTAINTY_OPTION,
     finish_run_config,
     print_run,
     run_with_progress,
@@ -27,6 +31,7 @@ from modeground.cli_support import (
 )
 from modeground.domains.robosuite.domain import RobosuiteDomain
 from modeground.domains.robosuite.policies import PolicySettings
+from modeground.errors import InputError
 
 ROBOSUITE_RUN = RobosuiteDomain.run_config("lift")  # the defaults the options show
 POLICY = PolicySettings()
@@ -63,6 +68,8 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
                   replan: bool = typer.Option(True, help="on a setback, ask the LLM which mode to resume"),
                   epochs: Optional[int] = EPOCHS_OPTION, hypotheses: Optional[int] = HYPOTHESES_OPTION,
                   restarts: Optional[int] = RESTARTS_OPTION,
+                  budget: Optional[int] = BUDGET_OPTION, sampling: str = SAMPLING_OPTION,
+                  sampling_rounds: int = SAMPLING_ROUNDS_OPTION, uncertainty: str = UNCERTAINTY_OPTION,
                   spec: Optional[Path] = SPEC_OPTION,
                   backend: str = BACKEND_OPTION,
                   model: Optional[str] = MODEL_OPTION,
@@ -75,6 +82,8 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
     from modeground.domains.robosuite.domain import RobosuiteSettings
 
     with user_errors():
+        if budget is not None and (replays or probe_rounds):
+            raise InputError("give either '--budget' or '--replays'/'--probe-rounds'")
         policy = replace(POLICY, episodes=episodes, seeds=policy_seeds, demos=policy_demos, attractors=attractors,
                          replan=replan)
         domain = RobosuiteDomain(RobosuiteSettings.for_task(task, push_releases, policies=policies, policy=policy))
@@ -83,7 +92,9 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
                          probes=replace(config.probes, rounds=probe_rounds))
         config = finish_run_config(config, domain, seed, ablations=ablations, epochs=epochs, hypotheses=hypotheses,
                                     restarts=restarts, backend=backend, model=model, base_url=base_url,
-                                    demos_file=demos_file, spec=spec, workers=workers, demos=demos)
+                                    demos_file=demos_file, spec=spec, workers=workers, demos=demos,
+                                    budget=budget, sampling=sampling, sampling_rounds=sampling_rounds,
+                                    uncertainty=uncertainty)
         results = run_with_progress(domain, config, out)
     print_run(results, out, ("mode_accuracy", "replay_success_fraction"), "mode_accuracy", "_accuracy")
 

@@ -19,7 +19,7 @@ from modeground.domain import Domain, Feature, GroundTruth
 from modeground.domains.robosuite.dataset import episode_to_trajectory, load_episodes, to_trajectory_set, true_modes
 from modeground.domains.robosuite.episode import Episode
 from modeground.domains.robosuite.policies import PolicySettings
-from modeground.domains.robosuite.probes import ProbeConfig, plan_push_releases, plan_release_probes
+from modeground.domains.robosuite.probes import ProbeConfig, pick_uncertain, plan_push_releases, plan_release_probes
 from modeground.domains.robosuite.replay import KINDS, ReplayConfig, plan_replays
 from modeground.domains.robosuite.replay import Path as ReplayPath
 from modeground.domains.robosuite.replay import replay as replay_one
@@ -29,6 +29,7 @@ from modeground.grounding.losses import LossWeights
 from modeground.grounding.train import TrainConfig
 from modeground.spec import TaskSpec
 
+UNCERTAIN_POOL = 10  # uniform candidates drawn per replay that active sampling keeps
 ABLATIONS = ("no_outcome_loss", "no_dynamics", "no_dynamics_state", "no_prediction_losses", "no_feature_selection",
              "kmeans")  # Table 2, and the beyond-the-paper terms
 
@@ -179,6 +180,17 @@ class RobosuiteDomain(Domain):
             return {}
         return {"push_release": plan_push_releases(self.paths(demos), self.config.probes, self.config.replay,
                                                    seed=(seed, 0))}
+
+    def uncertain_replays(self, uncertainty, spec: TaskSpec, demos):
+        """Uniform replays drawn ``UNCERTAIN_POOL`` times over, of which those acting where
+        the grounding is least sure of the demonstrations' modes are kept
+        (:func:`~.probes.pick_uncertain`)."""
+        found = self.trajectories(demos)
+        per_step = uncertainty(found.states)
+        per_demo = [per_step[i, :length] for i, length in enumerate(found.lengths)]
+        paths, table_z, config = self.paths(demos), self.sim.scene.table_z, self.config.replay
+        return lambda count, rng: pick_uncertain(plan_replays(paths, count * UNCERTAIN_POOL, table_z, config, rng),
+                                                 per_demo, count, rng)
 
     def probes(self, predict, spec: TaskSpec, demos):
         """Releases around each mode change of the grounding's segmentation of the demonstrations."""

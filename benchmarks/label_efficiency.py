@@ -1,0 +1,122 @@
+"""Oracle calls against grounding quality, uniform against active sampling. Run on demand,
+not as a test:
+
+    python benchmarks/label_efficiency.py nav --modes 3 4 5 --seeds 0 1 2 3 4 \\
+        --budgets 250 500 1000 2000 4000 12000 --out bench/label_nav.json
+    python benchmarks/label_efficiency.py robosuite --tasks can square --seeds 0 \\
+        --budgets 50 100 200 400 --out bench/label_robosuite.json
+    python benchmarks/label_efficiency.py table --out bench/label_nav.json   # the README's table
+
+Every row is ``modeground run ... --budget B --sampling S`` with the domain's other
+defaults; a row's ``training_oracle_calls`` are every oracle call but the held-out test
+replays' (which measure label accuracy and teach nothing). Rows are written atomically
+after each run, and rows already in --out are skipped, so an interrupted benchmark resumes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import time
+from pathlib import Path
+
+from modeground.io import write_json_atomic
+
+STRATEGIES = ("uniform", "active")
+
+
+def _rows(out: Path) -> list[dict]:
+    return json.loads(out.read_text()) if out.is_file() else []
+
+
+def _run(cmd: list[str], run_dir: Path, key: dict, rows: list[dict], out: Path, quality: str) -> None:
+    started = time.perf_counter()
+    subprocess.run(cmd + ["--out", str(run_dir)], check=True, capture_output=True)
+    res = json.loads((run_dir / "results.json").read_text())
+    calls = res["oracle_calls_by_stage"]
+    rows.append({**key, quality: res[quality], "training_oracle_calls": sum(v for k, v in calls.items() if k != "test"),
+                 "oracle_calls": res["oracle_calls"], "oracle_seconds": res["oracle_seconds"],
+                 "train_seconds": res["train_seconds"], "run_seconds": time.perf_counter() - started,
+                 "peak_memory_mb": res["peak_memory_mb"],
+                 **({"mode_overlap": res["mode_overlap"]} if "mode_overlap" in res else {})})
+    write_json_atomic(out, rows)
+    print(json.dumps(rows[-1]), flush=True)
+
+
+def nav(args) -> None:
+    rows = _rows(args.out)
+    done = {(r["modes"], r["seed"], r["budget"], r["sampling"]) for r in rows}
+    for budget in args.budgets:
+        for modes in args.modes:
+            for seed in args.seeds:
+                for sampling in args.strategies:
+                    key = {"modes": modes, "seed": seed, "budget": budget, "sampling": sampling}
+                    if tuple(key.values()) in done:
+                        continue
+                    cmd = ["modeground", "run", "nav", "--modes", str(modes), "--seed", str(seed), "--budget",
+                           str(budget), "--sampling", sampling]
+                    _run(cmd, args.out.parent / f"label_{modes}_{seed}_{budget}_{sampling}", key, rows, args.out,
+                         "mode_miou")
+
+
+def robosuite(args) -> None:
+    rows = _rows(args.out)
+    done = {(r["task"], r["seed"], r["budget"], r["sampling"]) for r in rows}
+    for budget in args.budgets:
+        for task in args.tasks:
+            for seed in args.seeds:
+                for sampling in args.strategies:
+                    key = {"task": task, "seed": seed, "budget": budget, "sampling": sampling}
+                    if tuple(key.values()) in done:
+                        continue
+                    cmd = ["modeground", "run", "robosuite", "--task", task, "--seed", str(seed), "--budget",
+                           str(budget), "--sampling", sampling, "--ablations", "none"]
+                    _run(cmd, args.out.parent / f"label_{task}_{seed}_{budget}_{sampling}", key, rows, args.out,
+                         "mode_accuracy")
+
+
+def table(args) -> None:
+    rows = _rows(args.out)
+    group, quality = ("modes", "mode_miou") if rows and "modes" in rows[0] else ("task", "mode_accuracy")
+    print(f"| {group} | budget | " + " | ".join(f"{s}: median (min)" for s in STRATEGIES) + " | seeds |")
+    print("|---|---|" + "---|" * len(STRATEGIES) + "---|")
+    for name in sorted({r[group] for r in rows}):
+        for budget in sorted({r["budget"] for r in rows if r[group] == name}):
+            cells, seeds = [], set()
+            for sampling in STRATEGIES:
+                found = [r[quality] for r in rows if (r[group], r["budget"], r["sampling"]) == (name, budget, sampling)]
+                seeds |= {r["seed"] for r in rows if (r[group], r["budget"], r["sampling"]) == (name, budget, sampling)}
+                cells.append(f"{statistics.median(found):.3f} ({min(found):.3f})" if found else "")
+            print(f"| {name} | {budget} | " + " | ".join(cells) + f" | {len(seeds)} |")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("nav")
+    p.add_argument("--modes", type=int, nargs="+", default=[3, 4, 5])
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    p.add_argument("--budgets", type=int, nargs="+", default=[250, 500, 1000, 2000, 4000, 12000])
+    p.add_argument("--strategies", nargs="+", default=list(STRATEGIES))
+    p.add_argument("--out", type=Path, required=True)
+    p.set_defaults(func=nav)
+    p = sub.add_parser("robosuite")
+    p.add_argument("--tasks", nargs="+", default=["can", "square"])
+    p.add_argument("--seeds", type=int, nargs="+", default=[0])
+    p.add_argument("--budgets", type=int, nargs="+", default=[50, 100, 200, 400])
+    p.add_argument("--strategies", nargs="+", default=list(STRATEGIES))
+    p.add_argument("--out", type=Path, required=True)
+    p.set_defaults(func=robosuite)
+    p = sub.add_parser("table")
+    p.add_argument("--out", type=Path, required=True)
+    p.set_defaults(func=table)
+    args = parser.parse_args()
+    if getattr(args, "out", None):
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.func(args)
+
+
+if __name__ == "__main__":
+    main()
