@@ -6,6 +6,7 @@ not as a test:
     python benchmarks/label_efficiency.py robosuite --tasks can square --seeds 0 \\
         --budgets 50 100 200 400 --out bench/label_robosuite.json
     python benchmarks/label_efficiency.py table --out bench/label_nav.json   # the README's table
+    python benchmarks/label_efficiency.py plot --out bench/label_nav.json --figure docs/label_efficiency_nav.png
 
 Every row is ``modeground run ... --budget B --sampling S`` with the domain's other
 defaults; a row's ``training_oracle_calls`` are every oracle call but the held-out test
@@ -92,6 +93,41 @@ def table(args) -> None:
             print(f"| {name} | {budget} | " + " | ".join(cells) + f" | {len(seeds)} |")
 
 
+def plot(args) -> None:
+    """Median quality against training oracle calls per group and strategy, the seeds'
+    range shaded."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = _rows(args.out)
+    group, quality = ("modes", "mode_miou") if "modes" in rows[0] else ("task", "mode_accuracy")
+    names = sorted({r[group] for r in rows})
+    fig, axes = plt.subplots(1, len(names), figsize=(4 * len(names), 3.4), squeeze=False)
+    for ax, name in zip(axes[0], names):
+        for sampling, colour in zip(STRATEGIES, ("tab:gray", "tab:blue")):
+            budgets = sorted({r["budget"] for r in rows if (r[group], r["sampling"]) == (name, sampling)})
+            values = [[r[quality] for r in rows if (r[group], r["budget"], r["sampling"]) == (name, b, sampling)]
+                      for b in budgets]
+            if not budgets:
+                continue
+            ax.plot(budgets, [statistics.median(v) for v in values], "o-", color=colour, label=sampling)
+            ax.fill_between(budgets, [min(v) for v in values], [max(v) for v in values], color=colour, alpha=0.15)
+        ax.set_xscale("log")
+        ticks = sorted({r["budget"] for r in rows if r[group] == name})
+        ax.minorticks_off()
+        ax.set_xticks(ticks, [str(t) for t in ticks])
+        ax.set_xlabel("oracle calls (training replays)")
+        ax.set_ylabel(quality.replace("_", " "))
+        ax.set_title(f"{group} {name}")
+        ax.set_ylim(0, 1)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    args.figure.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(args.figure, dpi=120)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -112,6 +148,10 @@ def main() -> None:
     p = sub.add_parser("table")
     p.add_argument("--out", type=Path, required=True)
     p.set_defaults(func=table)
+    p = sub.add_parser("plot")
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--figure", type=Path, required=True)
+    p.set_defaults(func=plot)
     args = parser.parse_args()
     if getattr(args, "out", None):
         args.out.parent.mkdir(parents=True, exist_ok=True)

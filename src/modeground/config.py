@@ -45,11 +45,11 @@ class ProbeRounds:
     (``"outcome"``, where the domain foresees its replays' states,
     :meth:`Domain.foresee`), or of the modes it passes (``"disagreement"``, ``"entropy"``,
     :meth:`Domain.uncertain_replays`); ``"auto"``: outcome where the domain foresees,
-    else disagreement. ``training``: ``"fine_tune"`` trains first
-    and fine-tunes after each round (``fine_tune`` settings; boundary aims only);
-    ``"retrain"`` trains a model on what there is before each round to aim it, and the
-    final model on everything. ``budget``: each round's replays (None: as many as the
-    domain's probes make)."""
+    else disagreement; ``pool``: the outcome measure's candidates per replay kept.
+    ``training``: ``"fine_tune"`` trains first and fine-tunes after each round
+    (``fine_tune`` settings; boundary aims only); ``"retrain"`` trains a model on what
+    there is before each round to aim it, and the final model on everything. ``budget``:
+    each round's replays (None: as many as the domain's probes make)."""
 
     rounds: int = 0
     training: Literal["fine_tune", "retrain"] = "retrain"
@@ -57,7 +57,7 @@ class ProbeRounds:
     fine_tune: RefineConfig = field(default_factory=RefineConfig)
     aim: Literal["boundary", "uncertainty"] = "boundary"
     measure: Literal["auto", "outcome", "disagreement", "entropy"] = "auto"
-    pool: int = 20  # the outcome measure: uniform candidates drawn per replay it keeps
+    pool: int = 20
 
     def __post_init__(self) -> None:
         if self.aim not in AIMS:
@@ -104,9 +104,8 @@ def with_budget(config: RunConfig, budget: int, sampling: str = "uniform", round
     uniform perturbations (``sampling="uniform"``), or ``first_share`` of them uniform and
     the rest in ``rounds`` equal rounds aimed where a committee is unsure (``"active"``)
     or at the boundaries (``"boundary"``; see :class:`ProbeRounds`), the uniform round
-    taking the remainder. The
-    domain's aimed replays (:meth:`Domain.aimed_replays`) and held-out test replays are
-    not part of it."""
+    taking the remainder. The domain's aimed replays (:meth:`Domain.aimed_replays`) and
+    the held-out test replays are not part of it."""
     if sampling not in SAMPLINGS:
         raise InputError(f"option '--sampling' is {sampling!r}; expected one of {', '.join(SAMPLINGS)}")
     if sampling == "uniform":

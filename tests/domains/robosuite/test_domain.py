@@ -97,6 +97,27 @@ def test_push_release_stage_replays_releases_at_the_end_of_the_hold(lift, tmp_pa
     assert none.aimed_replays(demos, 0) == {}
 
 
+@pytest.mark.robosuite
+def test_replays_aimed_by_uncertainty_act_where_the_demonstrations_are_unsure(lift):
+    from modeground.domains.robosuite.probes import perturbation_span
+
+    sim, demos = lift
+    domain = _with_sim(lift, RobosuiteSettings())
+    unsure = np.arange(30, 34)  # the classifier is unsure of these steps of each demonstration alone
+
+    def uncertainty(states):
+        return np.isin(np.arange(states.shape[1]), unsure).astype(np.float32)[None].repeat(len(states), 0)
+
+    def covers(p):
+        first, last = perturbation_span(p)
+        return first <= unsure[-1] and last >= unsure[0]
+
+    draw = domain.uncertain_replays(uncertainty, None, demos)
+    aimed, uniform = draw(30, np.random.default_rng(0)), domain.draw_replays(demos, 30, np.random.default_rng(0))
+    share = [np.mean([covers(p) for _, p in plan]) for plan in (aimed, uniform)]
+    assert len(aimed) == 30 and share[0] > 0.9 > share[1] + 0.3
+
+
 def test_push_releases_and_their_outcome_weight_are_on_by_default_for_square_alone():
     for task, push, outcome in (("square", 8, 3.0), ("can", 0, 1.0), ("lift", 0, 1.0)):
         settings, config = RobosuiteSettings.for_task(task), RobosuiteDomain.run_config(task, seed=4)
@@ -196,3 +217,24 @@ def test_run_robosuite_end_to_end_and_rerun(tmp_path):
     assert from_file.exit_code == 0, from_file.output
     copied = json.loads((tmp_path / "from_file" / "results.json").read_text())
     assert copied["mode_accuracy"] == results["mode_accuracy"] and "ablations" not in copied
+
+
+@pytest.mark.robosuite
+@pytest.mark.slow
+def test_run_robosuite_spends_an_active_budget_aimed_by_mode_disagreement(tmp_path):
+    from typer.testing import CliRunner
+
+    from modeground.cli import app
+
+    out = tmp_path / "run"
+    result = CliRunner().invoke(app, ["run", "robosuite", "--task", "lift", "--demos", "2", "--budget", "12",
+                                      "--sampling", "active", "--sampling-rounds", "2", "--workers", "1", "--epochs",
+                                      "3", "--hypotheses", "2", "--restarts", "1", "--ablations", "none",
+                                      "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    results = json.loads((out / "results.json").read_text())
+    assert results["oracle_calls_by_stage"] == {"replays": 6, "probes 1": 3, "probes 2": 3}
+    assert json.loads((out / "probes" / "model_1" / "model.json").read_text())["heads"] == 2  # the committee
+    entropy = np.load(out / "uncertainty.npz")["demo_entropy"]
+    assert entropy.shape[0] == 2 and np.nanmax(entropy) <= np.log(3) + 1e-6
+    assert results["uncertainty"]["demo_entropy_max"] == pytest.approx(float(np.nanmax(entropy)))
