@@ -46,36 +46,31 @@ def _run(cmd: list[str], run_dir: Path, key: dict, rows: list[dict], out: Path, 
     print(json.dumps(rows[-1]), flush=True)
 
 
-def nav(args) -> None:
+def _sweep(args, group: str, names: list, command, quality: str) -> None:
+    """Every (budget, name, seed, sampling) row not yet in ``args.out``; ``command(name, seed)``
+    is the run's command line before its budget and sampling."""
     rows = _rows(args.out)
-    done = {(r["modes"], r["seed"], r["budget"], r["sampling"]) for r in rows}
+    done = {(r[group], r["seed"], r["budget"], r["sampling"]) for r in rows}
     for budget in args.budgets:
-        for modes in args.modes:
+        for name in names:
             for seed in args.seeds:
                 for sampling in args.strategies:
-                    key = {"modes": modes, "seed": seed, "budget": budget, "sampling": sampling}
+                    key = {group: name, "seed": seed, "budget": budget, "sampling": sampling}
                     if tuple(key.values()) in done:
                         continue
-                    cmd = ["modeground", "run", "nav", "--modes", str(modes), "--seed", str(seed), "--budget",
-                           str(budget), "--sampling", sampling]
-                    _run(cmd, args.out.parent / f"label_{modes}_{seed}_{budget}_{sampling}", key, rows, args.out,
-                         "mode_miou")
+                    cmd = [*command(name, seed), "--budget", str(budget), "--sampling", sampling]
+                    _run(cmd, args.out.parent / f"label_{name}_{seed}_{budget}_{sampling}", key, rows, args.out,
+                         quality)
+
+
+def nav(args) -> None:
+    _sweep(args, "modes", args.modes,
+           lambda modes, seed: ["modeground", "run", "nav", "--modes", str(modes), "--seed", str(seed)], "mode_miou")
 
 
 def robosuite(args) -> None:
-    rows = _rows(args.out)
-    done = {(r["task"], r["seed"], r["budget"], r["sampling"]) for r in rows}
-    for budget in args.budgets:
-        for task in args.tasks:
-            for seed in args.seeds:
-                for sampling in args.strategies:
-                    key = {"task": task, "seed": seed, "budget": budget, "sampling": sampling}
-                    if tuple(key.values()) in done:
-                        continue
-                    cmd = ["modeground", "run", "robosuite", "--task", task, "--seed", str(seed), "--budget",
-                           str(budget), "--sampling", sampling, "--ablations", "none"]
-                    _run(cmd, args.out.parent / f"label_{task}_{seed}_{budget}_{sampling}", key, rows, args.out,
-                         "mode_accuracy")
+    _sweep(args, "task", args.tasks, lambda task, seed: ["modeground", "run", "robosuite", "--task", task, "--seed",
+                                                         str(seed), "--ablations", "none"], "mode_accuracy")
 
 
 def table(args) -> None:

@@ -113,3 +113,16 @@ def test_a_budget_spent_actively_asks_the_oracle_that_often_and_saves_the_uncert
     assert saved["demo_entropy"].shape == (4, 100) and saved["grid_entropy"].shape == (200 * 200,)
     assert 0 <= np.nanmin(saved["grid_entropy"]) and np.nanmax(saved["grid_entropy"]) <= np.log(3) + 1e-6
     assert results["uncertainty"]["grid_entropy_max"] == pytest.approx(float(saved["grid_entropy"].max()))
+
+
+def test_outcome_rounds_in_a_domain_that_cannot_foresee_are_refused_before_any_work(tmp_path):
+    from modeground.config import with_budget
+
+    domain = NavDomain(generate_task(3, 1))
+    domain.foresees_replays = False  # as a simulator: its replays' states are known only once replayed
+    config = with_budget(small_config(), 240, "active", rounds=2)
+    with pytest.raises(InputError, match="cannot foresee a replay's states"):
+        run(domain, replace(config, probes=replace(config.probes, measure="outcome")), tmp_path / "run")
+    assert not (tmp_path / "run").exists()
+    auto = run_module.aim_measure(domain, config.probes)
+    assert auto == "disagreement"  # auto falls back where the domain cannot foresee

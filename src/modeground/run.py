@@ -26,7 +26,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from modeground import __version__, plots
-from modeground.config import ReplayBudget, RunConfig
+from modeground.config import ProbeRounds, ReplayBudget, RunConfig
 from modeground.data import TrajectorySet
 from modeground.domain import Domain
 from modeground.errors import InputError
@@ -104,6 +104,7 @@ def run(domain: Domain, config: RunConfig, out: str | Path, progress: Progress |
     the task spec to use, instead of ``config.spec_file`` or asking the LLM."""
     for name in config.ablations:
         check_ablation(name)
+    check_sampling(domain, config)
     out = Path(out)
     if spec is None:
         spec, reply = plan(domain, config)
@@ -361,13 +362,9 @@ def _aim(state: RunState, grounding: Grounding):
     rounds, domain, demos = state.config.probes, state.domain, state.demos
     if rounds.aim == "boundary":
         return domain.probes(grounding.predict, state.spec, demos)
-    foresees = domain.foresees_replays
-    measure = ("outcome" if foresees else "disagreement") if rounds.measure == "auto" else rounds.measure
+    measure = aim_measure(domain, rounds)
     if measure != "outcome":
         return domain.uncertain_replays(lambda states: grounding.uncertainty(states, measure), state.spec, demos)
-    if not foresees:
-        raise InputError(f"the {domain.name} domain cannot foresee a replay's states, which the outcome measure "
-                         "needs; use '--uncertainty disagreement' or 'entropy'")
 
     def draw(count: int, rng: np.random.Generator):
         """The ``count`` of ``rounds.pool`` times as many uniform draws whose outcome the
@@ -378,6 +375,24 @@ def _aim(state: RunState, grounding: Grounding):
         return take(pool, np.sort(order[:count]))
 
     return draw
+
+
+def aim_measure(domain: Domain, rounds: ProbeRounds) -> str:
+    """What rounds aimed by uncertainty measure: ``rounds.measure``, ``auto`` resolved to
+    the outcome where the domain foresees its replays' states, else disagreement."""
+    if rounds.measure != "auto":
+        return rounds.measure
+    return "outcome" if domain.foresees_replays else "disagreement"
+
+
+def check_sampling(domain: Domain, config: RunConfig) -> None:
+    """Refuses, before any work, probe rounds measured by outcome in a domain that cannot
+    foresee a replay's states."""
+    rounds = config.probes
+    if rounds.rounds and rounds.aim == "uncertainty" and aim_measure(domain, rounds) == "outcome" \
+            and not domain.foresees_replays:
+        raise InputError(f"the {domain.name} domain cannot foresee a replay's states, which the outcome measure "
+                         "needs; use '--uncertainty disagreement' or 'entropy'")
 
 
 def take(draws: Sequence, index: np.ndarray) -> Sequence:

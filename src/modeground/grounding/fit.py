@@ -44,17 +44,19 @@ class Grounding:
     def uncertainty(self, states: np.ndarray, measure: Measure = "entropy") -> np.ndarray:
         """``states: (..., D)`` in the full layout -> ``(...) float32``, how unsure the
         classifier is of each state's mode (:mod:`~modeground.grounding.uncertainty`)."""
-        if not isinstance(self.model, ModeClassifier):
-            raise InputError(f"a {type(self.model).__name__} has no mode beliefs to be unsure of")
-        return uncertainty(self.model, self._own_columns(states), measure)
+        return uncertainty(self._classifier(), self._own_columns(states), measure)
 
     def outcome_disagreement(self, trajectories: TrajectorySet) -> np.ndarray:
         """``(N,)`` how evenly the classifier's hypotheses split on whether each of
         ``trajectories`` (the full layout) succeeds (:func:`~modeground.grounding.uncertainty.outcome_disagreement`)."""
-        if not isinstance(self.model, ModeClassifier):
-            raise InputError(f"a {type(self.model).__name__} has no hypotheses to disagree")
-        return outcome_disagreement(self.model, self._own_columns(trajectories.states), trajectories.lengths,
+        return outcome_disagreement(self._classifier(), self._own_columns(trajectories.states), trajectories.lengths,
                                     self.spec.feasibility_matrix())
+
+    def _classifier(self) -> ModeClassifier:
+        """The model, where it has mode beliefs (a classifier, not k-means)."""
+        if not isinstance(self.model, ModeClassifier):
+            raise InputError(f"a {type(self.model).__name__} has no mode beliefs to be unsure of")
+        return self.model
 
     def _own_columns(self, states: np.ndarray) -> np.ndarray:
         if self.columns == self.feature_names:
