@@ -29,6 +29,7 @@ import numpy as np
 
 from modeground.data import TrajectorySet
 from modeground.errors import InputError
+from modeground.frames import Camera
 from modeground.grounding.train import TrainConfig
 from modeground.spec import TaskSpec
 
@@ -186,6 +187,12 @@ class Domain(ABC):
     def train_config(self) -> TrainConfig:
         """The training defaults that suit this domain's data."""
         return TrainConfig()
+
+    def camera(self) -> Camera | None:
+        """What renders the states as the images the grounding classifier reads, where the
+        run classifies images (2D navigation's ``--observations image``); None: it reads
+        the states. A run on images also trains the ``states`` ablation beside it."""
+        return None
 
     def save_task(self, out: Path) -> None:
         """Writes into the run folder ``out`` whatever a reader needs to know the task (2D

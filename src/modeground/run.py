@@ -32,8 +32,8 @@ from modeground.domain import Domain
 from modeground.errors import InputError
 from modeground.execute import Executor, chunks, replay_to_file
 from modeground.grounding.ablations import check_ablation
-from modeground.grounding.fit import Grounding, fit_grounding
-from modeground.grounding.model import ModeClassifier
+from modeground.grounding.fit import Grounding, fit_grounding, load_segmenter
+from modeground.grounding.uncertainty import Classifier
 from modeground.grounding.refine import fine_tune
 from modeground.grounding.train import TrainConfig
 from modeground.io import atomic_path, json_form, read_json, with_defaults, write_json_atomic
@@ -339,7 +339,8 @@ def _train_with_probes(state: RunState) -> None:
 def _train(state: RunState) -> None:
     config = state.config
     state.grounding, summary = fit_grounding(state.spec, state.data, config.train, state.out / "model", resume=True,
-                                             progress=state.tick("GLiDE", config.train.total_epochs))
+                                             progress=state.tick("GLiDE", config.train.total_epochs),
+                                             camera=state.domain.camera())
     state.results.update(train_seconds=summary["train_seconds"], final_losses=summary.get("final_losses"))
 
 
@@ -416,7 +417,8 @@ def _retrain_rounds(state: RunState) -> None:
         if not (state.out / "probes" / f"round_{round_}{state.domain.record_suffix}").is_file():
             grounding, _ = fit_grounding(state.spec, state.data, aiming, state.out / "probes" / f"model_{round_}",
                                          resume=True, progress=state.tick(f"probes {round_}: GLiDE",
-                                                                          aiming.total_epochs))
+                                                                          aiming.total_epochs),
+                                         camera=state.domain.camera())
         round_data = _probe_round(state, round_, grounding)
         if round_data is not None:
             probes.append(round_data)
@@ -441,13 +443,13 @@ def _fine_tune_rounds(state: RunState) -> None:
         state.data = TrajectorySet.concatenate([state.data, _probe_round(state, round_, grounding)])
         done = state.out / "probes" / f"round_{round_}"
         if (done / "round.json").is_file():
-            grounding = replace(grounding, model=ModeClassifier.load(done))
+            grounding = replace(grounding, model=load_segmenter(done)[0])
             records.append(read_json(done / "round.json"))
             continue
         tick = state.tick(f"refine {round_}", config.probes.fine_tune.epochs)
         model, losses = fine_tune(grounding.model, state.data.select_features(grounding.columns), feasibility,
                                   config.train, config.probes.fine_tune, progress=tick, workdir=done / "fine_tune",
-                                  resume=True)
+                                  resume=True, camera=grounding.camera)
         grounding = replace(grounding, model=model)
         records.append({"replays": len(state.data), "seconds": time.perf_counter() - round_started,
                         "oracle_calls": state.log.get(f"probes {round_}", "oracle_calls"), "final_losses": losses})
@@ -465,12 +467,14 @@ def _fine_tune_rounds(state: RunState) -> None:
 
 
 def _ablations(state: RunState) -> dict[str, Grounding]:
-    """GLiDE and each of ``config.ablations``, trained on the same data (resuming)."""
-    config, methods = state.config, {"GLiDE": state.grounding}
-    for name in config.ablations:
+    """GLiDE and each of ``config.ablations``, trained on the same data (resuming); on
+    images, the ``states`` ablation too."""
+    config, methods, camera = state.config, {"GLiDE": state.grounding}, state.domain.camera()
+    names = [*config.ablations, *(["states"] if camera is not None and "states" not in config.ablations else [])]
+    for name in names:
         methods[name], summary = fit_grounding(state.spec, state.data, config.train, state.out / "ablations" / name,
                                                ablation=name, resume=True,
-                                               progress=state.tick(name, config.train.total_epochs))
+                                               progress=state.tick(name, config.train.total_epochs), camera=camera)
         state.results.setdefault("ablations", {})[name] = {"train_seconds": summary["train_seconds"]}
     return methods
 
@@ -509,7 +513,7 @@ def _uncertainty(state: RunState, demo_set: TrajectorySet, truth) -> tuple[np.nd
     saved in ``uncertainty.npz``; their means and maxima go to the results. Nothing for a
     grounding without beliefs."""
     grounding = state.grounding
-    if not isinstance(grounding.model, ModeClassifier):
+    if not isinstance(grounding.model, Classifier):
         return None, {}
     demo_entropy = np.where(demo_set.mask, grounding.uncertainty(demo_set.states, "entropy"), np.nan)
     maps = truth.uncertainty_maps(lambda states: grounding.uncertainty(states, "entropy")) if truth else {}

@@ -12,7 +12,8 @@ from modeground.grounding.train import TrainConfig
 from modeground.spec import TaskSpec
 
 ALL_ABLATIONS = ("no_counterfactual", "wrong_feasibility", "no_prediction_losses", "no_outcome_loss", "no_dynamics",
-                 "no_dynamics_state", "no_feature_selection", "kmeans")
+                 "no_dynamics_state", "no_feature_selection", "kmeans", "states")
+# "states": in a run on images, the classifier on the states instead (fit_grounding leaves its camera out)
 
 
 def check_ablation(name: str | None) -> None:

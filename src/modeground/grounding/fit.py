@@ -14,10 +14,12 @@ import numpy as np
 from modeground.baselines.kmeans import KMeansSegmenter
 from modeground.data import TrajectorySet
 from modeground.errors import InputError
+from modeground.frames import Camera
 from modeground.grounding.ablations import ablate
 from modeground.grounding.model import ModeClassifier
 from modeground.grounding.train import TrainConfig, train_classifier
-from modeground.grounding.uncertainty import Measure, outcome_disagreement, uncertainty
+from modeground.grounding.uncertainty import Classifier, Measure, head_beliefs, outcome_disagreement, uncertainty
+from modeground.grounding.vision import ImageModeClassifier
 from modeground.io import write_json_atomic
 from modeground.spec import TaskSpec
 
@@ -30,31 +32,41 @@ class Segmenter(Protocol):
 class Grounding:
     """A trained segmenter with the spec it was trained under and the columns it reads:
     ``columns`` are the names of the state columns it takes, in order, out of states laid
-    out as ``feature_names`` (the domain's full layout)."""
+    out as ``feature_names`` (the domain's full layout). An image classifier reads what
+    ``camera`` renders of those columns."""
 
     model: Segmenter
     spec: TaskSpec
     columns: tuple[str, ...]
     feature_names: tuple[str, ...]
+    camera: Camera | None = None
 
     def predict(self, states: np.ndarray) -> np.ndarray:
         """``states: (..., D)`` in the full layout -> ``(...) int64`` modes."""
-        return self.model.predict(self._own_columns(states))
+        states = self._own_columns(states)
+        if self.camera is None:
+            return self.model.predict(states)
+        flat = np.asarray(states).reshape(-1, states.shape[-1])
+        return head_beliefs(self.model, flat, self.camera.render)[0].argmax(-1).reshape(states.shape[:-1])
 
     def uncertainty(self, states: np.ndarray, measure: Measure = "entropy") -> np.ndarray:
         """``states: (..., D)`` in the full layout -> ``(...) float32``, how unsure the
         classifier is of each state's mode (:mod:`~modeground.grounding.uncertainty`)."""
-        return uncertainty(self._classifier(), self._own_columns(states), measure)
+        return uncertainty(self._classifier(), self._own_columns(states), measure, self._observe)
 
     def outcome_disagreement(self, trajectories: TrajectorySet) -> np.ndarray:
         """``(N,)`` how evenly the classifier's hypotheses split on whether each of
         ``trajectories`` (the full layout) succeeds (:func:`~modeground.grounding.uncertainty.outcome_disagreement`)."""
         return outcome_disagreement(self._classifier(), self._own_columns(trajectories.states), trajectories.lengths,
-                                    self.spec.feasibility_matrix())
+                                    self.spec.feasibility_matrix(), self._observe)
 
-    def _classifier(self) -> ModeClassifier:
+    @property
+    def _observe(self):
+        return None if self.camera is None else self.camera.render
+
+    def _classifier(self) -> Classifier:
         """The model, where it has mode beliefs (a classifier, not k-means)."""
-        if not isinstance(self.model, ModeClassifier):
+        if not isinstance(self.model, (ModeClassifier, ImageModeClassifier)):
             raise InputError(f"a {type(self.model).__name__} has no mode beliefs to be unsure of")
         return self.model
 
@@ -67,10 +79,15 @@ class Grounding:
 
 def fit_grounding(spec: TaskSpec, data: TrajectorySet, config: TrainConfig, out: str | Path,
                   ablation: str | None = None, resume: bool = False,
-                  progress: Callable[[int, dict], None] | None = None) -> tuple[Grounding, dict]:
+                  progress: Callable[[int, dict], None] | None = None,
+                  camera: Camera | None = None) -> tuple[Grounding, dict]:
     """Trains the classifier (or the k-means baseline) under ``ablation`` on ``data`` and
-    saves it in ``out``; ``resume`` continues an interrupted training there."""
+    saves it in ``out``; ``resume`` continues an interrupted training there. ``camera``:
+    the classifier reads its images of the states (k-means and the ``states`` ablation
+    read the states)."""
     out = Path(out)
+    if ablation in ("kmeans", "states"):
+        camera = None
     full_names = data.feature_names
     spec, data, config = ablate(ablation, spec, data, config)
     data = data.select_features(spec.features)
@@ -82,12 +99,12 @@ def fit_grounding(spec: TaskSpec, data: TrajectorySet, config: TrainConfig, out:
         summary = {"train_seconds": time.perf_counter() - started, "num_modes": spec.num_modes}
     else:
         model, summary = train_classifier(data, spec.feasibility_matrix(), config, workdir=out, resume=resume,
-                                          progress=progress)
+                                          progress=progress, camera=camera)
         model.save(out)
         summary["num_modes"] = spec.num_modes
         write_json_atomic(out / "train.json", {"config": asdict(config), "spec": spec.to_dict(),
                                                 "ablation": ablation, "summary": summary})
-    return Grounding(model, spec, data.feature_names, full_names), summary
+    return Grounding(model, spec, data.feature_names, full_names, camera), summary
 
 
 def load_segmenter(directory: str | Path) -> tuple[Segmenter, TaskSpec | None]:
@@ -97,7 +114,8 @@ def load_segmenter(directory: str | Path) -> tuple[Segmenter, TaskSpec | None]:
     if not meta_path.is_file():
         raise InputError("no model.json here; expected a model directory written by 'modeground train'", str(directory))
     meta = json.loads(meta_path.read_text())
-    model = KMeansSegmenter.load(directory, meta) if meta.get("kind") == "kmeans" else ModeClassifier.load(directory)
+    kinds = {"kmeans": lambda: KMeansSegmenter.load(directory, meta), "cnn": lambda: ImageModeClassifier.load(directory)}
+    model = kinds.get(meta.get("kind"), lambda: ModeClassifier.load(directory))()
     spec = None
     if (directory / "train.json").is_file():
         spec = TaskSpec.from_dict(json.loads((directory / "train.json").read_text())["spec"])

@@ -42,6 +42,10 @@ class ModeClassifier(nn.Module):
         self.register_buffer("input_mean", torch.zeros(config.input_dim))
         self.register_buffer("input_scale", torch.ones(config.input_dim))
 
+    @property
+    def device(self) -> torch.device:
+        return self.input_mean.device
+
     def set_normalization(self, states: np.ndarray) -> None:
         """Standardise inputs with the mean and spread of ``states: (M, D)``."""
         states = torch.as_tensor(states, dtype=torch.float32)

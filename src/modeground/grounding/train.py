@@ -44,6 +44,7 @@ from safetensors.torch import load_file, save_file
 
 from modeground.data import TrajectorySet
 from modeground.errors import InputError
+from modeground.frames import Camera, FrameReader, frames_digest, write_frames
 from modeground.grounding.losses import (
     LossWeights,
     dynamics_steps,
@@ -53,11 +54,14 @@ from modeground.grounding.losses import (
     total_loss,
 )
 from modeground.grounding.model import ClassifierConfig, DynamicsModel, ModeClassifier
+from modeground.grounding.vision import ImageClassifierConfig, ImageModeClassifier
 from modeground.io import atomic_path, json_form, with_defaults, write_json_atomic
 from modeground.metrics import predicted_success
 from modeground.nn import pick_device
 
 EVAL_CHUNK = 1000  # trajectories per forward pass when the whole training set is evaluated
+NORMALIZATION_IMAGES = 4096
+IMAGE_EVAL_CHUNK = 100  # the same of images: ~3000 distinct images, ~0.5 GB of a CNN's activations
 
 
 @dataclass(frozen=True)
@@ -118,7 +122,7 @@ class _Batchable:
     backward passes by that factor. The losses are the same up to float rounding (matmuls
     over fewer rows sum in another order), which is enough to move a trained result."""
 
-    distinct: torch.Tensor  # (U, D) float32, the distinct states
+    distinct: torch.Tensor | _FrameTable  # (U, D) float32 distinct states, or their (U, H, W, C) uint8 images
     where: torch.Tensor    # (N, T) int64, each step's row in ``distinct``
     mask: torch.Tensor     # (N, T) bool
     success: torch.Tensor  # (N,) bool
@@ -128,7 +132,10 @@ class _Batchable:
     onsets: _Onsets | None = None  # the perturbed replays' onset states, for the outcome loss
 
     @classmethod
-    def of(cls, data: TrajectorySet, device: torch.device, with_deltas: bool = False) -> _Batchable:
+    def of(cls, data: TrajectorySet, device: torch.device, with_deltas: bool = False, camera: Camera | None = None,
+           frames: Path | None = None) -> _Batchable:
+        """With a ``camera``, the classifier's inputs are its images of the distinct states,
+        kept in the frame file ``frames`` (in memory where None; see :class:`_FrameTable`)."""
         deltas = positions = None
         if with_deltas:
             raw = data.state_changes()
@@ -138,9 +145,12 @@ class _Batchable:
             standard = (data.states - valid.mean(0)) / valid.std(0).clip(1e-6)
             positions = torch.from_numpy(standard.astype(np.float32)).to(device)
         distinct, where = distinct_rows(data.states.reshape(-1, data.states.shape[2]))
-        return cls(torch.from_numpy(distinct).to(device), torch.from_numpy(where.reshape(data.states.shape[:2])).to(device),
-                   torch.from_numpy(data.mask).to(device), torch.from_numpy(data.success).to(device),
-                   torch.from_numpy(data.lengths).to(device), deltas, positions, _Onsets.of(data, device))
+        where = where.reshape(data.states.shape[:2])
+        table = torch.from_numpy(distinct).to(device) if camera is None else \
+            _FrameTable.of(camera, distinct, frames, data.digest(), device)
+        return cls(table, torch.from_numpy(where).to(device), torch.from_numpy(data.mask).to(device),
+                   torch.from_numpy(data.success).to(device), torch.from_numpy(data.lengths).to(device), deltas,
+                   positions, _Onsets.of(data, where, table, device))
 
     def __len__(self) -> int:
         return len(self.where)
@@ -180,28 +190,56 @@ class _Batchable:
                           self.lengths[index], weights, pair, failures_keep_final, log_failures)
 
 
+class _FrameTable:
+    """The distinct states' images as a table the trainer indexes like a tensor:
+    ``table[rows: (B,) int64] -> (B, H, W, C) uint8`` on the training device, read from a
+    frame file (:mod:`modeground.frames`) or held in memory."""
+
+    def __init__(self, read: Callable[[np.ndarray], np.ndarray], count: int, device: torch.device):
+        self.read, self.count, self.device = read, count, device
+
+    @classmethod
+    def of(cls, camera: Camera, states: np.ndarray, path: Path | None, digest: str, device: torch.device) -> _FrameTable:
+        """``camera``'s images of ``states: (U, D)``, written to ``path`` unless it already
+        holds those of ``digest`` (the training data's)."""
+        if path is None:
+            images = camera.render(states)
+            return cls(lambda rows: images[rows], len(images), device)
+        if frames_digest(path) != digest:
+            write_frames(path, len(states), camera.shape, lambda a, b: camera.render(states[a:b]), digest)
+        reader = FrameReader(path)
+        return cls(reader.read, len(reader), device)
+
+    def __len__(self) -> int:
+        return self.count
+
+    def __getitem__(self, rows: torch.Tensor) -> torch.Tensor:
+        return torch.from_numpy(self.read(rows.cpu().numpy())).to(self.device)
+
+
 @dataclass
 class _Onsets:
-    """The state where each recorded perturbation began, with its replay's label and kind."""
+    """The input where each recorded perturbation began, with its replay's label and kind."""
 
-    states: torch.Tensor   # (M, D) float32
+    inputs: torch.Tensor   # (M, D) float32 states or (M, H, W, C) uint8 images
     success: torch.Tensor  # (M,) float32
     kinds: torch.Tensor    # (M, G) one-hot
     names: tuple[str, ...]  # (G,) the kinds
 
     @classmethod
-    def of(cls, data: TrajectorySet, device: torch.device) -> _Onsets | None:
+    def of(cls, data: TrajectorySet, where: np.ndarray, table, device: torch.device) -> _Onsets | None:
+        """``where: (N, T)`` each step's row of ``table``, the distinct inputs."""
         rows = np.flatnonzero(data.perturbed)
         if not len(rows):
             return None
         names = tuple(sorted({data.perturbations[i] for i in rows}))
         kinds = np.eye(len(names), dtype=np.float32)[[names.index(data.perturbations[i]) for i in rows]]
-        states = data.states[rows, data.perturbed_steps[rows, 0]]
-        return cls(torch.from_numpy(states).to(device), torch.from_numpy(data.success[rows].astype(np.float32)).to(device),
+        inputs = table[torch.from_numpy(where[rows, data.perturbed_steps[rows, 0]]).to(device)]
+        return cls(inputs, torch.from_numpy(data.success[rows].astype(np.float32)).to(device),
                    torch.from_numpy(kinds).to(device), names)
 
     def beliefs(self, model: ModeClassifier) -> torch.Tensor:
-        return torch.softmax(model(self.states), dim=-1)
+        return torch.softmax(model(self.inputs), dim=-1)
 
     def loss(self, model: ModeClassifier) -> torch.Tensor:
         return outcome_loss(self.beliefs(model), self.success, self.kinds)
@@ -256,24 +294,35 @@ class Trainer:
     """Trains a :class:`ModeClassifier`; ``run()`` returns the kept one-hypothesis model."""
 
     def __init__(self, data: TrajectorySet, feasibility: np.ndarray, config: TrainConfig,
-                 workdir: str | Path | None = None, device: torch.device | None = None):
+                 workdir: str | Path | None = None, device: torch.device | None = None, camera: Camera | None = None):
+        """With a ``camera`` the classifier is a CNN on its images of the states
+        (:mod:`~modeground.grounding.vision`), kept in ``workdir/frames.h5``; the
+        dynamics loss, where weighted, still models the states."""
         self.started = time.perf_counter()
         self.seconds_before = 0.0  # spent in earlier sessions, up to the checkpoint resumed from
         self.config = config
         self.device = device or pick_device()
-        self.data = _Batchable.of(data, self.device, with_deltas=config.weights.dynamics > 0)
+        self.workdir = Path(workdir) if workdir else None
+        if self.workdir and camera is not None:
+            self.workdir.mkdir(parents=True, exist_ok=True)  # for the frame file
+        self.data = _Batchable.of(data, self.device, config.weights.dynamics > 0, camera,
+                                  self.workdir / "frames.h5" if self.workdir else None)
         self.data_sha256 = data.digest()
         self.feasibility = torch.as_tensor(feasibility, dtype=torch.float32, device=self.device)
-        self.workdir = Path(workdir) if workdir else None
-        model_config = ClassifierConfig(input_dim=data.states.shape[2], num_modes=feasibility.shape[0],
-                                        hidden=config.hidden, heads=config.hypotheses,
-                                        feature_names=tuple(data.feature_names))
-        self.model = ModeClassifier(model_config, seed=config.seed).to(self.device)
+        self.images = camera is not None
+        self.eval_chunk = IMAGE_EVAL_CHUNK if self.images else EVAL_CHUNK
+        if self.images:
+            self.model = ImageModeClassifier(ImageClassifierConfig(
+                camera.shape, feasibility.shape[0], config.hidden, config.hypotheses), seed=config.seed).to(self.device)
+        else:
+            self.model = ModeClassifier(ClassifierConfig(
+                input_dim=data.states.shape[2], num_modes=feasibility.shape[0], hidden=config.hidden,
+                heads=config.hypotheses, feature_names=tuple(data.feature_names)), seed=config.seed).to(self.device)
         self.dynamics = (DynamicsModel(config.hypotheses, feasibility.shape[0], data.states.shape[2],
                                        config.dynamics_sees_state).to(self.device)
                          if config.weights.dynamics > 0 else None)
         valid = data.states[data.mask]
-        self.model.set_normalization(valid)
+        self.model.set_normalization(self._normalization_sample(valid))
         self.low, self.high = torch.from_numpy(valid.min(0)), torch.from_numpy(valid.max(0))  # the prior's box
         self.valid_states = torch.from_numpy(valid).to(self.device) if config.prior_on_states else None
         self.optimizer = self._adam()
@@ -338,28 +387,44 @@ class Trainer:
             if self._uses_outcomes(weights):
                 loss = loss + weights.outcome * self.data.onsets.loss(self.model).sum()
             if weights.initial_mode_prior:
-                if self.config.prior_on_states:
-                    pick = torch.randint(len(self.valid_states), (self.config.prior_points,), generator=self.generator)
-                    points = self.valid_states[pick.to(self.device)]
-                else:
-                    # drawn on the CPU, where the generator and the box are, then moved
-                    points = (self.low + (self.high - self.low) * torch.rand(
-                        self.config.prior_points, len(self.low), generator=self.generator)).to(self.device)
-                loss = loss + weights.initial_mode_prior * initial_mode_prior(self.model(points)).sum()
+                loss = loss + weights.initial_mode_prior * initial_mode_prior(self.model(self._prior_points())).sum()
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             self.optimizer.step()
             total += loss.item() / steps
         return {"loss": total / self.model.config.heads, "lr": learning_rate(self.config, self.epoch)}
 
+    def _normalization_sample(self, valid: np.ndarray) -> np.ndarray:
+        """What the classifier's input standardisation is fitted on: the valid states, or
+        up to ``NORMALIZATION_IMAGES`` distinct training images (a fixed draw)."""
+        if not self.images:
+            return valid
+        count = len(self.data.distinct)
+        rows = np.sort(np.random.default_rng(0).choice(count, min(count, NORMALIZATION_IMAGES), replace=False))
+        return self.data.distinct[torch.from_numpy(rows)].cpu().numpy()
+
+    def _prior_points(self) -> torch.Tensor:
+        """Where the initial-mode prior acts: points drawn uniformly from the box the
+        training states span, or training states (``prior_on_states``); an image
+        classifier's are training images, as images of the box's points are not to be had."""
+        if self.images:
+            pick = torch.randint(len(self.data.distinct), (self.config.prior_points,), generator=self.generator)
+            return self.data.distinct[pick]
+        if self.config.prior_on_states:
+            pick = torch.randint(len(self.valid_states), (self.config.prior_points,), generator=self.generator)
+            return self.valid_states[pick.to(self.device)]
+        # drawn on the CPU, where the generator and the box are, then moved
+        return (self.low + (self.high - self.low) * torch.rand(
+            self.config.prior_points, len(self.low), generator=self.generator)).to(self.device)
+
     @torch.no_grad()
     def full_losses(self) -> dict[str, np.ndarray]:
         """Every loss term on the whole training set, per hypothesis."""
         out: dict[str, list] = {}
         n = len(self.data)
-        for start in range(0, n, EVAL_CHUNK):
-            terms = self._losses(self.config.weights, slice(start, start + EVAL_CHUNK))
-            share = (min(start + EVAL_CHUNK, n) - start) / n
+        for start in range(0, n, self.eval_chunk):
+            terms = self._losses(self.config.weights, slice(start, start + self.eval_chunk))
+            share = (min(start + self.eval_chunk, n) - start) / n
             for key, value in terms.items():
                 out.setdefault(key, []).append(value.cpu().numpy() * share)
         total = {k: np.sum(v, axis=0) for k, v in out.items()}
@@ -380,8 +445,8 @@ class Trainer:
         lengths = self.data.lengths.cpu().numpy()
         labels = self.data.success.cpu().numpy()
         correct = np.zeros(self.model.config.heads)
-        for start in range(0, len(self.data), EVAL_CHUNK):
-            rows = slice(start, start + EVAL_CHUNK)
+        for start in range(0, len(self.data), self.eval_chunk):
+            rows = slice(start, start + self.eval_chunk)
             modes = self.data.log_beliefs(self.model, rows).argmax(-1).cpu().numpy()
             for h in range(len(correct)):
                 hit = predicted_success(modes[h], feasibility, lengths[rows]) == labels[rows]
@@ -404,10 +469,12 @@ class Trainer:
         self.history.append({"epoch": self.epoch, "race_losses": losses["total"].tolist(),
                              "race_label_accuracy": accuracy.tolist(), "kept": best})
         state = self.optimizer.state_dict()["state"]
+        shared = {id(p) for p in getattr(self.model, "shared_parameters", lambda: ())()}
+        per_head = [id(p) not in shared for p in self._parameters()]  # a leading dimension of hypotheses
         self._narrow_to(best)
         self.optimizer.load_state_dict({
-            "state": {i: {k: (v[best:best + 1].clone() if v.dim() > 0 else v.clone()) for k, v in s.items()}
-                      for i, s in state.items()},
+            "state": {i: {k: (v[best:best + 1].clone() if v.dim() > 0 and per_head[i] else v.clone())
+                          for k, v in s.items()} for i, s in state.items()},
             "param_groups": self.optimizer.state_dict()["param_groups"],
         })
         self.kept_head = best
@@ -472,7 +539,8 @@ def _saved_config(meta: dict) -> dict:
 
 def train_classifier(data: TrajectorySet, feasibility: np.ndarray, config: TrainConfig,
                      workdir: str | Path | None = None, resume: bool = False,
-                     progress: Callable[[int, dict], None] | None = None) -> tuple[ModeClassifier, dict]:
+                     progress: Callable[[int, dict], None] | None = None,
+                     camera: Camera | None = None) -> tuple[ModeClassifier | ImageModeClassifier, dict]:
     """Trains and returns ``(model, summary)``; ``summary`` has the seconds (those of
     earlier sessions too, when resumed) and final losses.
 
@@ -482,11 +550,12 @@ def train_classifier(data: TrajectorySet, feasibility: np.ndarray, config: Train
     every other of its seed (Square, history/manipulation-measurements.md), though the
     right grounding ends lower; another seed's race finds it. ``progress`` counts epochs
     over all restarts. Resumed, a one-restart state in ``workdir`` serves as restart 0,
-    and restart 0's state as the one-restart training (:func:`_reuse_state`)."""
+    and restart 0's state as the one-restart training (:func:`_reuse_state`). ``camera``:
+    train on its images of the states instead (see :class:`Trainer`)."""
     if config.restarts == 1:
         if resume and workdir:
             _reuse_state(Path(workdir) / "restart_0", Path(workdir), config)
-        return _train_once(data, feasibility, config, workdir, resume, progress)
+        return _train_once(data, feasibility, config, workdir, resume, progress, camera)
     runs = []
     for r in range(config.restarts):
         tick = (lambda epoch, stats, done=r * config.epochs: progress(done + epoch, stats)) if progress else None
@@ -494,7 +563,7 @@ def train_classifier(data: TrajectorySet, feasibility: np.ndarray, config: Train
         directory = Path(workdir) / f"restart_{r}" if workdir else None
         if resume and directory and r == 0:
             _reuse_state(Path(workdir), directory, restart)
-        runs.append(_train_once(data, feasibility, restart, directory, resume, tick))
+        runs.append(_train_once(data, feasibility, restart, directory, resume, tick, camera))
     losses = [summary["final_losses"]["total"] for _, summary in runs]
     kept = int(np.argmin(losses))
     model, summary = runs[kept]
@@ -518,8 +587,9 @@ def _reuse_state(source: Path, target: Path, config: TrainConfig) -> None:
 
 
 def _train_once(data: TrajectorySet, feasibility: np.ndarray, config: TrainConfig, workdir: str | Path | None,
-                resume: bool, progress: Callable[[int, dict], None] | None) -> tuple[ModeClassifier, dict]:
-    trainer = Trainer(data, feasibility, config, workdir)
+                resume: bool, progress: Callable[[int, dict], None] | None,
+                camera: Camera | None = None) -> tuple[ModeClassifier | ImageModeClassifier, dict]:
+    trainer = Trainer(data, feasibility, config, workdir, camera=camera)
     model = trainer.run(resume=resume, progress=progress)
     seconds = trainer.seconds  # as saved with the last state: the losses below are a report
     final = {k: float(v[0]) for k, v in trainer.full_losses().items()}

@@ -161,6 +161,10 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
                                                         f"{NAV_RUN.probes.rounds})"),
             budget: Optional[int] = BUDGET_OPTION, sampling: str = SAMPLING_OPTION,
             sampling_rounds: int = SAMPLING_ROUNDS_OPTION, uncertainty: str = UNCERTAINTY_OPTION,
+            observations: str = typer.Option(NAV_SETTINGS.observations, help="what the grounding classifier reads: "
+                                             "state (x, y) or image (a top-down camera image, classified by a CNN; "
+                                             "the state classifier is trained beside it)"),
+            image_size: int = typer.Option(NAV_SETTINGS.image_size, help="the camera image's side in pixels"),
             spec: Optional[Path] = SPEC_OPTION,
             backend: str = BACKEND_OPTION,
             model: Optional[str] = MODEL_OPTION,
@@ -179,7 +183,8 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
         defaults, settings = NavDomain.run_config(seed), NavSettings()
         policy = replace(settings.policy, episodes=episodes or settings.policy.episodes,
                          seeds=policy_seeds or settings.policy.seeds)
-        domain = NavDomain(nav, replace(settings, policies=policies, policy=policy))
+        domain = NavDomain(nav, replace(settings, policies=policies, policy=policy, observations=observations,
+                                        image_size=image_size))
         if budget is not None and (n_success or n_fail or refine_rounds is not None):
             raise InputError("give either '--budget' or '--n-success'/'--n-fail'/'--refine-rounds'")
         counts = ReplayBudget(successes=n_success or defaults.replays.successes,

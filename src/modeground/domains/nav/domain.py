@@ -20,6 +20,7 @@ from modeground.domains.nav.evaluation import mode_miou
 from modeground.domains.nav.perturb import KINDS, BoundaryProbes, perturb_detour, perturb_impulse, perturb_probe
 from modeground.domains.nav.policies import PolicyEvalConfig
 from modeground.domains.nav.probes import boundary_points, boundary_sides, uncertain_points
+from modeground.domains.nav.render import TopDownCamera
 from modeground.domains.nav.task import PolygonTask
 from modeground.errors import InputError
 from modeground.grounding.train import TrainConfig, with_failure_loss
@@ -40,18 +41,34 @@ def nav_train_config() -> TrainConfig:
     return with_failure_loss(TrainConfig(epochs=60, race_epochs=10, anneal_epochs=20, warmup_epochs=5), "log")
 
 
+OBSERVATIONS = ("state", "image")
+
+
 @dataclass(frozen=True)
 class NavSettings:
-    """``perturbation``: the replays' kind (detour, impulse or mixed); ``policies``: also
+    """``perturbation``: the replays' kind (detour, impulse or mixed); ``observations``:
+    what the grounding classifier reads, the (x, y) state or its top-down image of
+    ``image_size`` pixels square (:class:`~.render.TopDownCamera`); ``policies``: also
     evaluate BC, GLiDE+BC and GLiDE+Planning (Table 1) with ``policy``."""
 
     perturbation: str = "detour"
+    observations: str = "state"
+    image_size: int = 64
     policies: bool = False
     policy: PolicyEvalConfig = field(default_factory=PolicyEvalConfig)
 
     def __post_init__(self) -> None:
         if self.perturbation not in KINDS:
             raise InputError(f"option '--perturbation' is {self.perturbation!r}; expected one of {', '.join(KINDS)}")
+        if self.observations not in OBSERVATIONS:
+            raise InputError(f"option '--observations' is {self.observations!r}; expected one of "
+                             f"{', '.join(OBSERVATIONS)}")
+        if self.image_size < 16 or self.image_size % 4:
+            raise InputError(f"option '--image-size' is {self.image_size}; expected a multiple of 4, at least 16 "
+                             "(the CNN's first layer takes 4 x 4 patches)")
+        if self.policies and self.observations == "image":
+            raise InputError("option '--policies' needs '--observations state': the 2D policies read the state "
+                             "classifier")
 
 
 class NavDomain(TrajectoryDomain):
@@ -64,6 +81,7 @@ class NavDomain(TrajectoryDomain):
     def __init__(self, task: PolygonTask, settings: NavSettings = NavSettings()):
         self.task, self.config = task, settings
         self.description = task.description()
+        self._camera: TopDownCamera | None = None
 
     @staticmethod
     def run_config(seed: int = 0) -> RunConfig:
@@ -82,6 +100,13 @@ class NavDomain(TrajectoryDomain):
 
     def train_config(self) -> TrainConfig:
         return nav_train_config()
+
+    def camera(self) -> TopDownCamera | None:
+        if self.config.observations != "image":
+            return None
+        if self._camera is None:
+            self._camera = TopDownCamera(self.task, self.config.image_size)
+        return self._camera
 
     def save_task(self, out: Path) -> None:
         self.task.save(out / "task.json")

@@ -1,0 +1,156 @@
+"""The grounding classifier on camera images: a small CNN encoder shared by H hypotheses'
+MLP heads, the same losses as the state classifier (the paper's real-robot 2D task).
+
+Inputs are standardised by the mean image and the spread of the training images, as
+the state classifier standardises states: the table is the same in every image, so
+what is left is the end effector, which a freshly initialised encoder then sees at once
+(without it, a few hundred updates of a plain mode classification did not find the
+3-pixel marker; with it, they reach 0.99 on the 2D grid).
+
+The encoder ends in a spatial softmax (each feature map's expected image position, as
+robomimic's image encoders and Levine et al.'s visuomotor policies end), so that what
+the heads see is where things are in the image, which is what a mode depends on. One
+encoder serves every hypothesis: H encoders would cost H times as much on a CPU, where
+the convolutions are nearly all of the time; the hypotheses differ in their heads.
+
+``forward(images: (..., H, W, C) uint8) -> logits (heads, ..., K)``. A checkpoint is a
+``model.safetensors`` and a ``model.json`` of kind ``"cnn"``, as for the state classifier.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+from torch import nn
+
+from modeground.errors import InputError
+from modeground.io import atomic_path, write_json_atomic
+from modeground.nn import batched_forward, batched_layers
+
+
+@dataclass(frozen=True)
+class ImageClassifierConfig:
+    """``image_shape``: (H, W, C) of the uint8 images; ``channels``: the convolutions' widths
+    (the first a stride-``patch`` patch embedding, the rest 3 x 3); their last width is the
+    number of keypoints, each giving 2 features to the heads."""
+
+    image_shape: tuple[int, int, int]
+    num_modes: int
+    hidden: tuple[int, ...] = (64, 64)
+    heads: int = 1
+    channels: tuple[int, ...] = (8, 8)
+    patch: int = 4
+
+
+def spatial_softmax(maps: torch.Tensor, temperature: float = 0.02) -> torch.Tensor:
+    """``maps: (B, C, H, W)`` -> ``(B, 2C)`` the expected (row, column) in [-1, 1] of each
+    channel's softmax over the image, at ``temperature``.
+
+    Why so low a temperature: a fresh encoder's maps differ by about 1 between the end
+    effector's cells and the rest, which at temperature 1 moves the expected position
+    by almost nothing, so every image gives the heads nearly the same features and the
+    GLiDE losses settle on one mode everywhere before the encoder learns to tell images
+    apart (measured: every hypothesis at label accuracy 0.5 after the race; at 0.1, three
+    of eight above 0.66; at 0.02, three above 0.8)."""
+    b, c, h, w = maps.shape
+    weights = torch.softmax(maps.reshape(b, c, h * w) / temperature, dim=-1).reshape(b, c, h, w)
+    rows = torch.linspace(-1.0, 1.0, h, device=maps.device)
+    cols = torch.linspace(-1.0, 1.0, w, device=maps.device)
+    return torch.cat([(weights.sum(3) * rows).sum(2), (weights.sum(2) * cols).sum(2)], dim=1)
+
+
+class ImageModeClassifier(nn.Module):
+    def __init__(self, config: ImageClassifierConfig, seed: int = 0):
+        super().__init__()
+        self.config = config
+        channels, layers = config.image_shape[2], []
+        with torch.random.fork_rng(devices=[]):  # the encoder's initialisation, from the seed, leaving torch's own stream
+            torch.manual_seed(seed)
+            for i, width in enumerate(config.channels):
+                if i == 0:
+                    layers.append(nn.Conv2d(channels, width, config.patch, stride=config.patch))
+                else:
+                    layers += [nn.ReLU(), nn.Conv2d(channels, width, 3, padding=1)]
+                channels = width
+        self.encoder = nn.Sequential(*layers)
+        sizes = (2 * channels, *config.hidden, config.num_modes)
+        self.weights, self.biases = batched_layers(sizes, config.heads, seed)
+        self.register_buffer("input_mean", torch.zeros(config.image_shape))
+        self.register_buffer("input_scale", torch.ones(()))
+
+    @property
+    def device(self) -> torch.device:
+        return self.weights[0].device
+
+    def shared_parameters(self) -> list[nn.Parameter]:
+        """The encoder's: every hypothesis's, with no dimension of hypotheses (kept whole when one is kept)."""
+        return list(self.encoder.parameters())
+
+    def set_normalization(self, images: np.ndarray) -> None:
+        """Standardise inputs by the mean image of ``images: (M, H, W, C) uint8`` and their spread about it."""
+        images = torch.as_tensor(images).float()
+        mean = images.mean(0)
+        self.input_mean.copy_(mean)
+        self.input_scale.copy_((images - mean).std().clamp_min(1e-3))
+
+    def features(self, images: torch.Tensor) -> torch.Tensor:
+        """``images: (B, H, W, C) uint8`` -> ``(B, 2 * keypoints)``."""
+        x = ((images.float() - self.input_mean) / self.input_scale).permute(0, 3, 1, 2)
+        return spatial_softmax(self.encoder(x))
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        lead = images.shape[:-3]
+        features = self.features(images.reshape(-1, *images.shape[-3:]))
+        x = batched_forward(features[None].expand(self.config.heads, -1, -1), self.weights, self.biases)
+        return x.reshape(self.config.heads, *lead, self.config.num_modes)
+
+    def beliefs(self, images: torch.Tensor) -> torch.Tensor:
+        return torch.softmax(self.forward(images), dim=-1)
+
+    def keep_head(self, head: int) -> ImageModeClassifier:
+        """A one-hypothesis classifier: the shared encoder and head ``head``."""
+        single = type(self)(ImageClassifierConfig(**{**asdict(self.config), "heads": 1}))
+        with torch.no_grad():
+            single.encoder.load_state_dict(self.encoder.state_dict())
+            single.input_mean.copy_(self.input_mean)
+            single.input_scale.copy_(self.input_scale)
+            for dst, src in zip([*single.weights, *single.biases], [*self.weights, *self.biases]):
+                dst.copy_(src[head:head + 1])
+        return single.to(self.device)
+
+    @torch.no_grad()
+    def predict(self, images: np.ndarray, head: int = 0, batch: int = 4096) -> np.ndarray:
+        """``images: (..., H, W, C) uint8`` -> ``(...) int64`` most likely mode under ``head``."""
+        images = np.asarray(images, dtype=np.uint8)
+        flat = images.reshape(-1, *images.shape[-3:])
+        out = [self.forward(torch.from_numpy(flat[i:i + batch]).to(self.device))[head].argmax(-1).cpu()
+               for i in range(0, len(flat), batch)]
+        return torch.cat(out).numpy().reshape(images.shape[:-3])
+
+    # --- checkpoints -------------------------------------------------------------------
+
+    def save(self, directory: str | Path) -> None:
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        tensors = {k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}
+        with atomic_path(directory / "model.safetensors") as tmp:
+            save_file(tensors, str(tmp))
+        write_json_atomic(directory / "model.json", {"kind": "cnn", **asdict(self.config)})
+
+    @classmethod
+    def load(cls, directory: str | Path) -> ImageModeClassifier:
+        directory = Path(directory)
+        if not (directory / "model.safetensors").is_file():
+            raise InputError("no model.safetensors here; expected a model directory written by 'modeground train'",
+                             str(directory))
+        raw = json.loads((directory / "model.json").read_text())
+        raw.pop("kind", None)
+        config = ImageClassifierConfig(**{**raw, **{k: tuple(raw[k]) for k in ("image_shape", "hidden", "channels")}})
+        model = cls(config)
+        model.load_state_dict(load_file(str(directory / "model.safetensors")))
+        return model

@@ -1,0 +1,60 @@
+from dataclasses import replace
+
+import numpy as np
+import torch
+
+from modeground.domains.nav.demos import scripted_demos
+from modeground.domains.nav.domain import augment, nav_train_config
+from modeground.domains.nav.generator import generate_task
+from modeground.domains.nav.render import TopDownCamera
+from modeground.frames import frames_digest
+from modeground.grounding.fit import Grounding, load_segmenter
+from modeground.grounding.train import Trainer
+from modeground.grounding.vision import ImageClassifierConfig, ImageModeClassifier, spatial_softmax
+
+
+def test_spatial_softmax_finds_a_lone_bright_cell():
+    maps = torch.zeros(1, 2, 8, 8)
+    maps[0, 0, 0, 7] = 5.0   # top right
+    maps[0, 1, 7, 0] = 5.0   # bottom left
+    rows_then_cols = spatial_softmax(maps)[0]
+    assert torch.allclose(rows_then_cols, torch.tensor([-1.0, 1.0, 1.0, -1.0]), atol=1e-3)
+
+
+def test_the_cnn_gives_each_hypothesis_its_logits_and_keeps_one_whole(tmp_path):
+    model = ImageModeClassifier(ImageClassifierConfig((32, 32, 3), num_modes=4, heads=3), seed=1)
+    images = np.random.default_rng(0).integers(0, 256, (2, 5, 32, 32, 3), dtype=np.uint8)
+    model.set_normalization(images.reshape(-1, 32, 32, 3))
+    logits = model(torch.from_numpy(images))
+    assert logits.shape == (3, 2, 5, 4)
+    single = model.keep_head(2)
+    assert torch.allclose(single(torch.from_numpy(images))[0], logits[2], atol=1e-5)
+    single.save(tmp_path / "m")
+    loaded, _ = load_segmenter(tmp_path / "m")
+    assert isinstance(loaded, ImageModeClassifier)
+    assert np.array_equal(loaded.predict(images), single.predict(images))
+
+
+def test_training_on_images_writes_its_frames_once_and_moves_the_encoder(tmp_path):
+    task = generate_task(3, 0)
+    demos = scripted_demos(task, 3, seed=0)
+    data, _ = augment(task, demos, 20, 20, seed=0)
+    camera = TopDownCamera(task, size=32)
+    config = replace(nav_train_config(), epochs=2, race_epochs=1, hypotheses=2, batch_size=20)
+    trainer = Trainer(data, task.spec().feasibility_matrix(), config, tmp_path / "model", camera=camera)
+    frames = tmp_path / "model" / "frames.h5"
+    assert frames_digest(frames) == data.digest()
+    distinct = len(np.unique(data.states[data.mask], axis=0))
+    assert len(trainer.data.distinct) == distinct < data.mask.sum()  # each distinct state's image once
+    before = [p.detach().clone() for p in trainer.model.encoder.parameters()]
+    model = trainer.run()
+    assert model.config.heads == 1 and trainer.kept_head in (0, 1)
+    assert any(not torch.equal(a, b) for a, b in zip(before, model.encoder.parameters()))
+    stamp = frames.stat().st_mtime_ns
+    Trainer(data, task.spec().feasibility_matrix(), config, tmp_path / "model", camera=camera)
+    assert frames.stat().st_mtime_ns == stamp  # found made, not rewritten
+    grounding = Grounding(model, task.spec(), ("x", "y"), ("x", "y"), camera)
+    _, _, grid = task.grid(20)
+    predicted = grounding.predict(grid)
+    assert predicted.shape == (400,) and np.array_equal(predicted, model.predict(camera.render(grid)))
+    assert grounding.uncertainty(grid).shape == (400,)
