@@ -3,6 +3,7 @@ import os
 import subprocess
 import sys
 
+import h5py
 import numpy as np
 import pytest
 from typer.testing import CliRunner
@@ -111,6 +112,32 @@ def test_run_nav_spends_a_budget_by_the_sampling_and_refuses_it_beside_explicit_
                           (("--budget", 100, "--sampling", "greedy"), "expected one of uniform, active, boundary"),
                           (("--budget", 100, "--uncertainty", "variance"), "'--uncertainty' is 'variance'")):
         result = run("run", "nav", "--modes", 3, *args, "--out", tmp_path / "refused")
+        assert result.exit_code == 2 and message in result.output, result.output
+    assert not (tmp_path / "refused").exists()
+
+
+def test_run_nav_on_images_trains_a_cnn_beside_the_state_classifier_and_resumes(tmp_path):
+    out = tmp_path / "run"
+    args = ("run", "nav", "--modes", 3, "--seed", 0, "--observations", "image", "--image-size", 32,
+            "--n-success", 40, "--n-fail", 40, "--epochs", 3, "--hypotheses", 2, "--out", out)
+    result = run(*args)
+    assert result.exit_code == 0, result.output
+    results = json.loads((out / "results.json").read_text())
+    assert json.loads((out / "model" / "model.json").read_text())["kind"] == "cnn"
+    assert json.loads((out / "ablations" / "states" / "model.json").read_text())["kind"] == "mlp"
+    assert 0 <= results["mode_miou"] <= 1 and 0 <= results["ablations"]["states"]["mode_miou"] <= 1
+    assert results["replays"] == 80 and "probes" not in results
+    with h5py.File(out / "model" / "frames.h5") as f:
+        assert f["pixels"].shape[1:] == (32, 32, 3) and f["pixels"].dtype == np.uint8
+    assert (out / "ablations.png").stat().st_size > 1000  # the pixel map beside the state map
+    config = json.loads((out / "config.json").read_text())
+    assert config["domain_settings"]["observations"] == "image" and config["probes"]["rounds"] == 0
+    again = run(*args)
+    assert again.exit_code == 0 and json.loads((out / "results.json").read_text())["mode_miou"] == results["mode_miou"]
+    for extra, message in ((("--observations", "pixels"), "'--observations' is 'pixels'"),
+                           (("--observations", "image", "--image-size", 30), "multiple of 4"),
+                           (("--observations", "image", "--policies"), "'--policies' needs '--observations state'")):
+        result = run("run", "nav", "--modes", 3, *extra, "--out", tmp_path / "refused")
         assert result.exit_code == 2 and message in result.output, result.output
     assert not (tmp_path / "refused").exists()
 

@@ -61,6 +61,7 @@ from modeground.nn import pick_device
 
 EVAL_CHUNK = 1000  # trajectories per forward pass when the whole training set is evaluated
 NORMALIZATION_IMAGES = 4096
+IMAGE_PRIOR_POINTS = 250  # images per update for the initial-mode prior: 1000, as for states, doubled the time
 IMAGE_EVAL_CHUNK = 100  # the same of images: ~3000 distinct images, ~0.5 GB of a CNN's activations
 
 
@@ -406,9 +407,11 @@ class Trainer:
     def _prior_points(self) -> torch.Tensor:
         """Where the initial-mode prior acts: points drawn uniformly from the box the
         training states span, or training states (``prior_on_states``); an image
-        classifier's are training images, as images of the box's points are not to be had."""
+        classifier's are up to ``IMAGE_PRIOR_POINTS`` training images, as images of the box's
+        points are not to be had."""
         if self.images:
-            pick = torch.randint(len(self.data.distinct), (self.config.prior_points,), generator=self.generator)
+            count = min(self.config.prior_points, IMAGE_PRIOR_POINTS)
+            pick = torch.randint(len(self.data.distinct), (count,), generator=self.generator)
             return self.data.distinct[pick]
         if self.config.prior_on_states:
             pick = torch.randint(len(self.valid_states), (self.config.prior_points,), generator=self.generator)

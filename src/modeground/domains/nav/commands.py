@@ -35,7 +35,7 @@ from modeground.domains.nav.domain import NavDomain, NavSettings
 from modeground.errors import InputError
 
 # the defaults the options show, from the config dataclasses (the one place they are written)
-NAV_RUN, NAV_SETTINGS = NavDomain.run_config(), NavSettings()
+NAV_RUN, NAV_IMAGE_RUN, NAV_SETTINGS = NavDomain.run_config(), NavDomain.run_config(observations="image"), NavSettings()
 nav_app = typer.Typer(help="The 2D polygon navigation domain.", no_args_is_help=True)
 
 
@@ -149,16 +149,19 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
             workers: Optional[int] = typer.Option(None, min=1, help="replay processes (the same replays whatever "
                                                   f"the count; default {NAV_RUN.workers})"),
             n_success: Optional[int] = typer.Option(None, min=1, help="successful training replays "
-                                                    f"(default {NAV_RUN.replays.successes})"),
+                                                    f"(default {NAV_RUN.replays.successes}; on images "
+                                                    f"{NAV_IMAGE_RUN.replays.successes})"),
             n_fail: Optional[int] = typer.Option(None, min=1, help="failing training replays "
-                                                 f"(default {NAV_RUN.replays.failures})"),
+                                                 f"(default {NAV_RUN.replays.failures}; on images "
+                                                 f"{NAV_IMAGE_RUN.replays.failures})"),
             epochs: Optional[int] = EPOCHS_OPTION, hypotheses: Optional[int] = HYPOTHESES_OPTION,
             restarts: Optional[int] = RESTARTS_OPTION,
             failure_loss: str = typer.Option("log", help=FAILURE_LOSS_HELP),
             refine_rounds: Optional[int] = typer.Option(None, min=0, help="rounds of probes of the learned boundaries, "
                                                         "each followed by fine-tuning (beyond the paper; 0: the "
                                                         f"paper's single round; default "
-                                                        f"{NAV_RUN.probes.rounds})"),
+                                                        f"{NAV_RUN.probes.rounds}, on images "
+                                                        f"{NAV_IMAGE_RUN.probes.rounds})"),
             budget: Optional[int] = BUDGET_OPTION, sampling: str = SAMPLING_OPTION,
             sampling_rounds: int = SAMPLING_ROUNDS_OPTION, uncertainty: str = UNCERTAINTY_OPTION,
             observations: str = typer.Option(NAV_SETTINGS.observations, help="what the grounding classifier reads: "
@@ -180,7 +183,7 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
         if (task is None) == (modes is None):
             raise InputError("give exactly one of '--task' and '--modes'")
         nav = load_task(task) if task else generate_task(modes, seed)
-        defaults, settings = NavDomain.run_config(seed), NavSettings()
+        defaults, settings = NavDomain.run_config(seed, observations), NavSettings()
         policy = replace(settings.policy, episodes=episodes or settings.policy.episodes,
                          seeds=policy_seeds or settings.policy.seeds)
         domain = NavDomain(nav, replace(settings, policies=policies, policy=policy, observations=observations,

@@ -84,15 +84,21 @@ class NavDomain(TrajectoryDomain):
         self._camera: TopDownCamera | None = None
 
     @staticmethod
-    def run_config(seed: int = 0) -> RunConfig:
+    def run_config(seed: int = 0, observations: str = "state") -> RunConfig:
         """``run nav``'s defaults: 6 demonstrations, 2000 successful and 2000 failing replays
         (trained on without the demonstrations), 250 + 250 held out, and two rounds of
         boundary probes (as many again each), each followed by fine-tuning (beyond the
-        paper; history/nav-measurements.md, "Measured")."""
+        paper; history/nav-measurements.md, "Measured"). On images, 1000 + 1000 replays in
+        one round (the paper's real-robot budget of 2000 labelled trajectories; on
+        development seeds 10-12 the state classifier did about as well as with 500 + 500 and
+        a probe round of 500 + 500: docs/pixels.md)."""
         budget = ReplayBudget(successes=2000, failures=2000)
+        rounds = 2
+        if observations == "image":
+            budget, rounds = ReplayBudget(successes=1000, failures=1000), 0
         return RunConfig(seed=seed, demos=6, train_on_demos=False, replays=budget,
                          test=ReplayBudget(successes=250, failures=250),
-                         probes=ProbeRounds(rounds=2, training="fine_tune", budget=budget),
+                         probes=ProbeRounds(rounds=rounds, training="fine_tune", budget=budget),
                          train=replace(nav_train_config(), seed=seed))
 
     def settings(self) -> dict:
