@@ -134,6 +134,10 @@ def test_run_nav_on_images_trains_a_cnn_beside_the_state_classifier_and_resumes(
     assert config["domain_settings"]["observations"] == "image" and config["probes"]["rounds"] == 0
     again = run(*args)
     assert again.exit_code == 0 and json.loads((out / "results.json").read_text())["mode_miou"] == results["mode_miou"]
+    saved = json.loads(run("evaluate", "--task", out / "task.json", "--model", out / "model").output)
+    assert saved["mode_miou"] == round(results["mode_miou"], 4)  # the saved CNN, seen through the task's camera
+    refused = run("rollout", "nav", "--task", out / "task.json", "--model", out / "model", "--episodes", 1)
+    assert refused.exit_code == 2 and "ablations/states" in refused.output
     for extra, message in ((("--observations", "pixels"), "'--observations' is 'pixels'"),
                            (("--observations", "image", "--image-size", 30), "multiple of 4"),
                            (("--observations", "image", "--policies"), "'--policies' needs '--observations state'")):

@@ -48,7 +48,7 @@ class ImageClassifierConfig:
     patch: int = 4
 
 
-def spatial_softmax(maps: torch.Tensor, temperature: float = 0.02) -> torch.Tensor:
+def spatial_softmax(maps: torch.Tensor, temperature: float = 0.05) -> torch.Tensor:
     """``maps: (B, C, H, W)`` -> ``(B, 2C)`` the expected (row, column) in [-1, 1] of each
     channel's softmax over the image, at ``temperature``.
 
@@ -56,8 +56,10 @@ def spatial_softmax(maps: torch.Tensor, temperature: float = 0.02) -> torch.Tens
     effector's cells and the rest, which at temperature 1 moves the expected position
     by almost nothing, so every image gives the heads nearly the same features and the
     GLiDE losses settle on one mode everywhere before the encoder learns to tell images
-    apart (measured: every hypothesis at label accuracy 0.5 after the race; at 0.1, three
-    of eight above 0.66; at 0.02, three above 0.8)."""
+    apart (measured: every hypothesis at label accuracy 0.5 after the race). At 0.05 a
+    fresh encoder's keypoints already give the end effector's position (linear R^2 0.99),
+    and on development seed 10 the 5-mode mIoU was 0.62, against 0.50 at 0.02, where the
+    softmax picks one cell and the keypoints move in steps (docs/pixels.md)."""
     b, c, h, w = maps.shape
     weights = torch.softmax(maps.reshape(b, c, h * w) / temperature, dim=-1).reshape(b, c, h, w)
     rows = torch.linspace(-1.0, 1.0, h, device=maps.device)

@@ -105,7 +105,7 @@ def evaluate(task: Path = typer.Option(..., help="nav task file (ground truth)")
 
     with user_errors():
         nav = load_task(task)
-        segmenter, spec = load_nav_model(model)
+        segmenter, spec = load_nav_model(model, nav)
         result = NavGroundTruth(nav).metrics(segmenter.predict)
         if data:
             trajectories = check_nav_states(TrajectorySet.load(data), data)
@@ -122,11 +122,21 @@ def check_nav_states(trajectories, path: Path):
     return trajectories
 
 
-def load_nav_model(directory: Path):
-    """A saved segmenter and its spec, if it reads the 2D task's two columns."""
-    from modeground.grounding.fit import input_width, load_segmenter
+def load_nav_model(directory: Path, task=None):
+    """A saved segmenter and its spec, if it reads the 2D task's two columns; an image
+    classifier, seen through the task's camera, where ``task`` is given (the policies,
+    which pass none, read a state classifier)."""
+    from modeground.domains.nav.render import TopDownCamera
+    from modeground.grounding.fit import Grounding, input_width, load_segmenter
+    from modeground.grounding.vision import ImageModeClassifier
 
     segmenter, spec = load_segmenter(directory)
+    if isinstance(segmenter, ImageModeClassifier):
+        if task is None:
+            raise InputError("the model is an image classifier; the 2D policies read a state classifier (a run "
+                             "with '--observations image' has one in ablations/states)", str(directory))
+        camera = TopDownCamera(task, segmenter.config.image_shape[0])
+        return Grounding(segmenter, spec or task.spec(), ("x", "y"), ("x", "y"), camera), spec
     if input_width(segmenter) != 2:
         raise InputError(f"the model reads states of {input_width(segmenter)} columns; a 2D task's states have 2 "
                          "(x, y): it was trained on other data", str(directory))

@@ -28,11 +28,15 @@ class TopDownCamera:
     """``render(states: (..., 2)) -> (..., size, size, 3) uint8`` images of ``task``.
 
     ``marker_radius`` is in pixels; the default 64-pixel image of a 16 x 16 table has
-    0.25 units per pixel."""
+    0.25 units per pixel, so the default end effector is 1.5 units across. Why that size:
+    the CNN's keypoints are expected positions over 4 x 4-pixel cells, and a marker that
+    spans two or three cells moves them smoothly as it moves; one 3 pixels across moved
+    them a cell at a time, and the 5-mode mIoU of development seed 10 was 0.47 against
+    0.62 (docs/pixels.md)."""
 
     task: PolygonTask
     size: int = 64
-    marker_radius: float = 1.5
+    marker_radius: float = 3.0
 
     def __post_init__(self) -> None:
         self.table = self._table()
