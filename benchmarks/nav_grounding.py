@@ -2,6 +2,9 @@
 paper authors' released tasks.  Run on demand, not as a test:
 
     python benchmarks/nav_grounding.py generated --modes 3 4 5 --seeds 0 1 2 3 4 --out bench/generated.json
+    python benchmarks/nav_grounding.py generated --observations image --out bench/pixels.json   # from pixels
+    python benchmarks/nav_grounding.py pixels --generated bench/pixels.json   # docs/pixels.md's table
+    python benchmarks/nav_grounding.py render-speed   # top-down images per second
     python benchmarks/nav_grounding.py reference --out bench/reference.json
     python benchmarks/nav_grounding.py augment
     python benchmarks/nav_grounding.py train-speed   # distinct-state batches against plain ones
@@ -24,11 +27,12 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 
 from modeground.domains.nav.demos import scripted_demos
+from modeground.domains.nav.domain import augment
 from modeground.domains.nav.generator import generate_task
 from modeground.io import write_json_atomic
-from modeground.domains.nav.domain import augment
 
 REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "glide-official"
 
@@ -44,16 +48,20 @@ def generated(args) -> None:
         for seed in args.seeds:
             if (modes, seed) in done:
                 continue
-            run_dir = args.out.parent / f"run_{modes}_{seed}"
+            run_dir = args.out.parent / f"run_{modes}_{seed}{'' if args.observations == 'state' else '_image'}"
             started = time.perf_counter()
-            cmd = ["modeground", "run", "nav", "--modes", str(modes), "--seed", str(seed), "--out", str(run_dir)]
+            cmd = ["modeground", "run", "nav", "--modes", str(modes), "--seed", str(seed),
+                   "--observations", args.observations, "--out", str(run_dir)]
             subprocess.run(cmd, check=True, capture_output=True)
             wall = time.perf_counter() - started
             res = json.loads((run_dir / "results.json").read_text())
+            # a run on images trains the state classifier beside the CNN: its 'states' ablation
+            states = {f"state_{k}": v for k, v in res.get("ablations", {}).get("states", {}).items()}
             rows.append({"modes": modes, "seed": seed, "mode_overlap": res["mode_overlap"], "mode_miou": res["mode_miou"],
                          "label_accuracy": res["label_accuracy"], "train_seconds": res["train_seconds"],
                          "refine_seconds": res.get("refine_seconds", 0.0), "run_seconds": wall,
-                         "peak_memory_mb": res["peak_memory_mb"], "oracle_calls": res.get("oracle_calls")})
+                         "peak_memory_mb": res["peak_memory_mb"], "oracle_calls": res.get("oracle_calls"),
+                         "replays": res["replays"], **states})
             write_json_atomic(args.out, rows)
             print(json.dumps(rows[-1]), flush=True)
     for modes in args.modes:
@@ -61,6 +69,36 @@ def generated(args) -> None:
         print(f"{modes} modes: median overlap {statistics.median(r['mode_overlap'] for r in sel):.3f} "
               f"(min {min(r['mode_overlap'] for r in sel):.3f}), median mIoU "
               f"{statistics.median(r['mode_miou'] for r in sel):.3f} (min {min(r['mode_miou'] for r in sel):.3f})")
+
+
+def pixels(args) -> None:
+    """docs/pixels.md's table from a ``generated --observations image`` file: the CNN and
+    the state classifier trained beside it on the same replays."""
+    rows = _rows(args.generated)
+    print("| modes | pixels: overlap, median (min) | pixels: mIoU, median (min) | states: overlap | states: mIoU "
+          "| CNN training s | run s | peak MB | seeds |\n|---|---|---|---|---|---|---|---|---|")
+    for modes in sorted({r["modes"] for r in rows}):
+        cell = [r for r in rows if r["modes"] == modes]
+
+        def stat(key: str) -> str:
+            return f"{statistics.median(r[key] for r in cell):.3f} ({min(r[key] for r in cell):.3f})"
+
+        seconds, wall = [r["train_seconds"] for r in cell], [r["run_seconds"] for r in cell]
+        print(f"| {modes} | {stat('mode_overlap')} | {stat('mode_miou')} | {stat('state_mode_overlap')} | "
+              f"{stat('state_mode_miou')} | {min(seconds):.0f}-{max(seconds):.0f} | {min(wall):.0f}-{max(wall):.0f} "
+              f"| {max(r['peak_memory_mb'] for r in cell):.0f} | {', '.join(str(r['seed']) for r in cell)} |")
+
+
+def render_speed(args) -> None:
+    """Milliseconds per 1000 top-down 64 x 64 images, rendered 100,000 at a time."""
+    from modeground.domains.nav.render import TopDownCamera
+
+    camera = TopDownCamera(generate_task(5, 0))
+    states = np.random.default_rng(0).uniform(-8, 8, (100_000, 2))
+    camera.render(states[:1000])  # warm-up
+    started = time.perf_counter()
+    camera.render(states)
+    print(f"{(time.perf_counter() - started) * 10:.1f} ms per 1000 images of {camera.shape}")
 
 
 def reference(args) -> None:
@@ -180,6 +218,10 @@ def main() -> None:
     g.add_argument("--modes", type=int, nargs="+", default=[3, 4, 5])
     g.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     g.add_argument("--out", type=Path, default=Path("bench/generated.json"))
+    g.add_argument("--observations", choices=("state", "image"), default="state")
+    p = sub.add_parser("pixels")
+    p.add_argument("--generated", type=Path, default=Path("bench/pixels.json"))
+    sub.add_parser("render-speed")
     r = sub.add_parser("reference")
     r.add_argument("--out", type=Path, default=Path("bench/reference.json"))
     sub.add_parser("augment")
@@ -193,7 +235,7 @@ def main() -> None:
     t.add_argument("--generated", type=Path, default=Path("bench/generated.json"))
     args = parser.parse_args()
     {"generated": generated, "reference": reference, "augment": augment_speed, "train-speed": train_speed,
-     "versions": versions, "table": table}[args.what](args)
+     "versions": versions, "table": table, "pixels": pixels, "render-speed": render_speed}[args.what](args)
 
 
 if __name__ == "__main__":

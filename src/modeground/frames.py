@@ -22,6 +22,7 @@ import numpy as np
 from modeground.errors import InputError
 from modeground.io import atomic_path
 
+
 class Camera(Protocol):
     """What renders a domain's states as the images a classifier reads (2D navigation:
     :class:`~modeground.domains.nav.render.TopDownCamera`)."""

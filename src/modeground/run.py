@@ -33,9 +33,9 @@ from modeground.errors import InputError
 from modeground.execute import Executor, chunks, replay_to_file
 from modeground.grounding.ablations import check_ablation
 from modeground.grounding.fit import Grounding, fit_grounding, load_segmenter
-from modeground.grounding.uncertainty import Classifier
 from modeground.grounding.refine import fine_tune
 from modeground.grounding.train import TrainConfig
+from modeground.grounding.uncertainty import Classifier
 from modeground.io import atomic_path, json_form, read_json, with_defaults, write_json_atomic
 from modeground.llm.planner import plan_task
 from modeground.metrics import label_accuracy, mode_accuracy

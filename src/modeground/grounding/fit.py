@@ -66,7 +66,7 @@ class Grounding:
 
     def _classifier(self) -> Classifier:
         """The model, where it has mode beliefs (a classifier, not k-means)."""
-        if not isinstance(self.model, (ModeClassifier, ImageModeClassifier)):
+        if not isinstance(self.model, Classifier):
             raise InputError(f"a {type(self.model).__name__} has no mode beliefs to be unsure of")
         return self.model
 

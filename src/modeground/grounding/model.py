@@ -46,6 +46,10 @@ class ModeClassifier(nn.Module):
     def device(self) -> torch.device:
         return self.input_mean.device
 
+    def shared_parameters(self) -> list[nn.Parameter]:
+        """Parameters without a dimension of hypotheses: none (every layer is batched)."""
+        return []
+
     def set_normalization(self, states: np.ndarray) -> None:
         """Standardise inputs with the mean and spread of ``states: (M, D)``."""
         states = torch.as_tensor(states, dtype=torch.float32)
@@ -86,12 +90,7 @@ class ModeClassifier(nn.Module):
     # --- checkpoints -------------------------------------------------------------------
 
     def save(self, directory: str | Path) -> None:
-        directory = Path(directory)
-        directory.mkdir(parents=True, exist_ok=True)
-        tensors = {k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}
-        with atomic_path(directory / "model.safetensors") as tmp:
-            save_file(tensors, str(tmp))
-        write_json_atomic(directory / "model.json", {"kind": "mlp", **asdict(self.config)})
+        save_checkpoint(self, directory, "mlp")
 
     @classmethod
     def load(cls, directory: str | Path) -> ModeClassifier:
@@ -106,6 +105,17 @@ class ModeClassifier(nn.Module):
         model = cls(config)
         model.load_state_dict(load_file(str(directory / "model.safetensors")))
         return model
+
+
+def save_checkpoint(model: nn.Module, directory: str | Path, kind: str) -> None:
+    """``model``'s weights in ``directory/model.safetensors`` and its kind and config (a
+    dataclass) in ``model.json``, each written atomically."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    tensors = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+    with atomic_path(directory / "model.safetensors") as tmp:
+        save_file(tensors, str(tmp))
+    write_json_atomic(directory / "model.json", {"kind": kind, **asdict(model.config)})
 
 
 class DynamicsModel(nn.Module):

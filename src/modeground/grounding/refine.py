@@ -16,8 +16,8 @@ import numpy as np
 from modeground.data import TrajectorySet
 from modeground.frames import Camera
 from modeground.grounding.model import ModeClassifier
-from modeground.grounding.vision import ImageModeClassifier
 from modeground.grounding.train import TrainConfig, Trainer
+from modeground.grounding.vision import ImageModeClassifier
 
 
 @dataclass(frozen=True)

@@ -60,7 +60,7 @@ from modeground.metrics import predicted_success
 from modeground.nn import pick_device
 
 EVAL_CHUNK = 1000  # trajectories per forward pass when the whole training set is evaluated
-NORMALIZATION_IMAGES = 4096
+NORMALIZATION_IMAGES = 4096  # distinct training images the mean image and spread are fitted on
 IMAGE_PRIOR_POINTS = 250  # images per update for the initial-mode prior: 1000, as for states, doubled the time
 IMAGE_EVAL_CHUNK = 100  # the same of images: ~3000 distinct images, ~0.5 GB of a CNN's activations
 
@@ -472,7 +472,7 @@ class Trainer:
         self.history.append({"epoch": self.epoch, "race_losses": losses["total"].tolist(),
                              "race_label_accuracy": accuracy.tolist(), "kept": best})
         state = self.optimizer.state_dict()["state"]
-        shared = {id(p) for p in getattr(self.model, "shared_parameters", lambda: ())()}
+        shared = {id(p) for p in self.model.shared_parameters()}
         per_head = [id(p) not in shared for p in self._parameters()]  # a leading dimension of hypotheses
         self._narrow_to(best)
         self.optimizer.load_state_dict({

@@ -25,12 +25,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load_file
 from torch import nn
 from torch.nn import functional as F
 
 from modeground.errors import InputError
-from modeground.io import atomic_path, write_json_atomic
+from modeground.grounding.model import save_checkpoint
 from modeground.nn import batched_forward, batched_layers
 
 
@@ -145,12 +145,7 @@ class ImageModeClassifier(nn.Module):
     # --- checkpoints -------------------------------------------------------------------
 
     def save(self, directory: str | Path) -> None:
-        directory = Path(directory)
-        directory.mkdir(parents=True, exist_ok=True)
-        tensors = {k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}
-        with atomic_path(directory / "model.safetensors") as tmp:
-            save_file(tensors, str(tmp))
-        write_json_atomic(directory / "model.json", {"kind": "cnn", **asdict(self.config)})
+        save_checkpoint(self, directory, "cnn")
 
     @classmethod
     def load(cls, directory: str | Path) -> ImageModeClassifier:
