@@ -75,7 +75,7 @@ def pixels(args) -> None:
     """docs/pixels.md's table from a ``generated --observations image`` file: the CNN and
     the state classifier trained beside it on the same replays."""
     rows = _rows(args.generated)
-    print("| modes | pixels: overlap, median (min) | pixels: mIoU, median (min) | states: overlap | states: mIoU "
+    print("| modes | pixels: overlap, median (min) | pixels: mIoU | states: overlap | states: mIoU "
           "| CNN training s | run s | peak MB | seeds |\n|---|---|---|---|---|---|---|---|---|")
     for modes in sorted({r["modes"] for r in rows}):
         cell = [r for r in rows if r["modes"] == modes]
