@@ -94,16 +94,10 @@ class ModeClassifier(nn.Module):
 
     @classmethod
     def load(cls, directory: str | Path) -> ModeClassifier:
-        directory = Path(directory)
-        for name in ("model.json", "model.safetensors"):
-            if not (directory / name).is_file():
-                raise InputError(f"no {name} here; expected a model directory written by 'modeground train'", str(directory))
-        raw = json.loads((directory / "model.json").read_text())
-        raw.pop("kind", None)
-        config = ClassifierConfig(**{**raw, "hidden": tuple(raw["hidden"]),
-                                     "feature_names": tuple(raw.get("feature_names", ()))})
-        model = cls(config)
-        model.load_state_dict(load_file(str(directory / "model.safetensors")))
+        raw, tensors = read_checkpoint(directory)
+        model = cls(ClassifierConfig(**{**raw, "hidden": tuple(raw["hidden"]),
+                                        "feature_names": tuple(raw.get("feature_names", ()))}))
+        model.load_state_dict(tensors)
         return model
 
 
@@ -116,6 +110,17 @@ def save_checkpoint(model: nn.Module, directory: str | Path, kind: str) -> None:
     with atomic_path(directory / "model.safetensors") as tmp:
         save_file(tensors, str(tmp))
     write_json_atomic(directory / "model.json", {"kind": kind, **asdict(model.config)})
+
+
+def read_checkpoint(directory: str | Path) -> tuple[dict, dict[str, torch.Tensor]]:
+    """What :func:`save_checkpoint` wrote: the config's fields (kind left out) and the weights."""
+    directory = Path(directory)
+    for name in ("model.json", "model.safetensors"):
+        if not (directory / name).is_file():
+            raise InputError(f"no {name} here; expected a model directory written by 'modeground train'", str(directory))
+    raw = json.loads((directory / "model.json").read_text())
+    raw.pop("kind", None)
+    return raw, load_file(str(directory / "model.safetensors"))
 
 
 class DynamicsModel(nn.Module):

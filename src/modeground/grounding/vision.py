@@ -19,18 +19,15 @@ the convolutions are nearly all of the time; the hypotheses differ in their head
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
-from safetensors.torch import load_file
 from torch import nn
 from torch.nn import functional as F
 
-from modeground.errors import InputError
-from modeground.grounding.model import save_checkpoint
+from modeground.grounding.model import read_checkpoint, save_checkpoint
 from modeground.nn import batched_forward, batched_layers
 
 
@@ -149,13 +146,7 @@ class ImageModeClassifier(nn.Module):
 
     @classmethod
     def load(cls, directory: str | Path) -> ImageModeClassifier:
-        directory = Path(directory)
-        if not (directory / "model.safetensors").is_file():
-            raise InputError("no model.safetensors here; expected a model directory written by 'modeground train'",
-                             str(directory))
-        raw = json.loads((directory / "model.json").read_text())
-        raw.pop("kind", None)
-        config = ImageClassifierConfig(**{**raw, **{k: tuple(raw[k]) for k in ("image_shape", "hidden", "channels")}})
-        model = cls(config)
-        model.load_state_dict(load_file(str(directory / "model.safetensors")))
+        raw, tensors = read_checkpoint(directory)
+        model = cls(ImageClassifierConfig(**{**raw, **{k: tuple(raw[k]) for k in ("image_shape", "hidden", "channels")}}))
+        model.load_state_dict(tensors)
         return model

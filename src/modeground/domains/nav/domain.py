@@ -24,6 +24,7 @@ from modeground.domains.nav.render import TopDownCamera
 from modeground.domains.nav.task import PolygonTask
 from modeground.errors import InputError
 from modeground.grounding.train import TrainConfig, with_failure_loss
+from modeground.grounding.vision import ImageClassifierConfig
 from modeground.metrics import mode_overlap
 from modeground.spec import TaskSpec
 
@@ -63,9 +64,10 @@ class NavSettings:
         if self.observations not in OBSERVATIONS:
             raise InputError(f"option '--observations' is {self.observations!r}; expected one of "
                              f"{', '.join(OBSERVATIONS)}")
-        if self.image_size < 16 or self.image_size % 4:
-            raise InputError(f"option '--image-size' is {self.image_size}; expected a multiple of 4, at least 16 "
-                             "(the CNN's first layer takes 4 x 4 patches)")
+        patch = ImageClassifierConfig.patch
+        if self.image_size < 4 * patch or self.image_size % patch:
+            raise InputError(f"option '--image-size' is {self.image_size}; expected a multiple of {patch}, at least "
+                             f"{4 * patch} (the CNN's first layer takes {patch} x {patch} patches)")
         if self.policies and self.observations == "image":
             raise InputError("option '--policies' needs '--observations state': the 2D policies read the state "
                              "classifier")
