@@ -25,12 +25,26 @@ from modeground.io import atomic_path
 
 class Camera(Protocol):
     """What renders a domain's states as the images a classifier reads (2D navigation:
-    :class:`~modeground.domains.nav.render.TopDownCamera`)."""
+    :class:`~modeground.domains.nav.render.TopDownCamera`; robosuite:
+    :class:`~modeground.domains.robosuite.cameras.SceneCamera`), and the proprioceptive
+    features it reads beside them (``proprio_width`` of them; none on the 2D task).
+    ``views`` camera views are stacked along the channels."""
 
     shape: tuple[int, int, int]  # (H, W, C)
+    views: int
+    proprio_width: int
 
     def render(self, states: np.ndarray) -> np.ndarray:
         """``states: (..., D)`` -> ``(..., H, W, C) uint8``."""
+
+    def proprio(self, states: np.ndarray) -> np.ndarray:
+        """``states: (..., D)`` -> ``(..., P) float32``."""
+
+
+def observe(camera: Camera, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """What an image classifier reads of ``states: (B, D)``: images ``(B, H, W, C) uint8``
+    and proprioception ``(B, P) float32``."""
+    return camera.render(states), np.asarray(camera.proprio(states), np.float32)
 
 
 CHUNK = 256  # images per HDF5 chunk: a batch's scattered rows touch few chunks, each a few MB at most

@@ -33,7 +33,8 @@ class Grounding:
     """A trained segmenter with the spec it was trained under and the columns it reads:
     ``columns`` are the names of the state columns it takes, in order, out of states laid
     out as ``feature_names`` (the domain's full layout). An image classifier reads what
-    ``camera`` renders of those columns."""
+    ``camera`` observes of whole states (``columns`` is the full layout: a camera renders
+    the scene, which the features the spec selects need not pin down)."""
 
     model: Segmenter
     spec: TaskSpec
@@ -47,22 +48,18 @@ class Grounding:
         if self.camera is None:
             return self.model.predict(states)
         flat = np.asarray(states).reshape(-1, states.shape[-1])
-        return head_beliefs(self.model, flat, self.camera.render)[0].argmax(-1).reshape(states.shape[:-1])
+        return head_beliefs(self.model, flat, self.camera)[0].argmax(-1).reshape(states.shape[:-1])
 
     def uncertainty(self, states: np.ndarray, measure: Measure = "entropy") -> np.ndarray:
         """``states: (..., D)`` in the full layout -> ``(...) float32``, how unsure the
         classifier is of each state's mode (:mod:`~modeground.grounding.uncertainty`)."""
-        return uncertainty(self._classifier(), self._own_columns(states), measure, self._observe)
+        return uncertainty(self._classifier(), self._own_columns(states), measure, self.camera)
 
     def outcome_disagreement(self, trajectories: TrajectorySet) -> np.ndarray:
         """``(N,)`` how evenly the classifier's hypotheses split on whether each of
         ``trajectories`` (the full layout) succeeds (:func:`~modeground.grounding.uncertainty.outcome_disagreement`)."""
         return outcome_disagreement(self._classifier(), self._own_columns(trajectories.states), trajectories.lengths,
-                                    self.spec.feasibility_matrix(), self._observe)
-
-    @property
-    def _observe(self):
-        return None if self.camera is None else self.camera.render
+                                    self.spec.feasibility_matrix(), self.camera)
 
     def _classifier(self) -> Classifier:
         """The model, where it has mode beliefs (a classifier, not k-means)."""
@@ -83,14 +80,15 @@ def fit_grounding(spec: TaskSpec, data: TrajectorySet, config: TrainConfig, out:
                   camera: Camera | None = None) -> tuple[Grounding, dict]:
     """Trains the classifier (or the k-means baseline) under ``ablation`` on ``data`` and
     saves it in ``out``; ``resume`` continues an interrupted training there. ``camera``:
-    the classifier reads its images of the states (k-means and the ``states`` ablation
-    read the states)."""
+    the classifier reads what it observes of the whole states, and the dynamics loss models
+    their changes (k-means and the ``states`` ablation read the selected features)."""
     out = Path(out)
     if ablation in ("kmeans", "states"):
         camera = None
     full_names = data.feature_names
     spec, data, config = ablate(ablation, spec, data, config)
-    data = data.select_features(spec.features)
+    if camera is None:
+        data = data.select_features(spec.features)
     if ablation == "kmeans":
         started = time.perf_counter()
         model = KMeansSegmenter(spec.num_modes, config.seed).fit(data.subset(data.success))

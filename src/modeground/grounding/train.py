@@ -123,7 +123,7 @@ class _Batchable:
     backward passes by that factor. The losses are the same up to float rounding (matmuls
     over fewer rows sum in another order), which is enough to move a trained result."""
 
-    distinct: torch.Tensor | _FrameTable  # (U, D) float32 distinct states, or their (U, H, W, C) uint8 images
+    distinct: torch.Tensor | _FrameTable  # (U, D) float32 distinct states, or what a camera observes of them
     where: torch.Tensor    # (N, T) int64, each step's row in ``distinct``
     mask: torch.Tensor     # (N, T) bool
     success: torch.Tensor  # (N,) bool
@@ -135,8 +135,9 @@ class _Batchable:
     @classmethod
     def of(cls, data: TrajectorySet, device: torch.device, with_deltas: bool = False, camera: Camera | None = None,
            frames: Path | None = None) -> _Batchable:
-        """With a ``camera``, the classifier's inputs are its images of the distinct states,
-        kept in the frame file ``frames`` (in memory where None; see :class:`_FrameTable`)."""
+        """With a ``camera``, the classifier's inputs are its images of the distinct states
+        and their proprioception, the images kept in the frame file ``frames`` (in memory
+        where None; see :class:`_FrameTable`)."""
         deltas = positions = None
         if with_deltas:
             raw = data.state_changes()
@@ -160,7 +161,7 @@ class _Batchable:
         """``(H, B, T, K)`` log-softmax beliefs for the trajectories ``index``, each
         distinct state evaluated (and normalised) once, then gathered back to its steps."""
         rows, back = self._distinct_in(self.where[index])
-        out = torch.log_softmax(model(self.distinct[rows]), dim=-1)
+        out = torch.log_softmax(classify(model, self.distinct[rows]), dim=-1)
         # gather, not out[:, back]: the latter's backward accumulates in a thread-dependent
         # order on a CPU (runs of one seed drift apart); gather's scatter-add does not, and
         # costs a third of index_select's backward
@@ -191,38 +192,45 @@ class _Batchable:
                           self.lengths[index], weights, pair, failures_keep_final, log_failures)
 
 
-class _FrameTable:
-    """The distinct states' images as a table the trainer indexes like a tensor:
-    ``table[rows: (B,) int64] -> (B, H, W, C) uint8`` on the training device, read from a
-    frame file (:mod:`modeground.frames`) or held in memory."""
+def classify(model: ModeClassifier | ImageModeClassifier, inputs: torch.Tensor | tuple) -> torch.Tensor:
+    """``model``'s logits of ``inputs``: states, or a :class:`_FrameTable`'s (images, proprioception)."""
+    return model(*inputs) if isinstance(inputs, tuple) else model(inputs)
 
-    def __init__(self, read: Callable[[np.ndarray], np.ndarray], count: int, device: torch.device):
-        self.read, self.count, self.device = read, count, device
+
+class _FrameTable:
+    """What a camera observes of the distinct states, as a table the trainer indexes like
+    a tensor: ``table[rows: (B,) int64] -> (images (B, H, W, C) uint8, proprio (B, P)
+    float32)`` on the training device, the images read from a frame file
+    (:mod:`modeground.frames`) or held in memory."""
+
+    def __init__(self, read: Callable[[np.ndarray], np.ndarray], proprio: np.ndarray, device: torch.device):
+        self.read, self.count, self.device = read, len(proprio), device
+        self.proprio = torch.from_numpy(np.asarray(proprio, np.float32)).to(device)
 
     @classmethod
     def of(cls, camera: Camera, states: np.ndarray, path: Path | None, digest: str, device: torch.device) -> _FrameTable:
         """``camera``'s images of ``states: (U, D)``, written to ``path`` unless it already
         holds those of ``digest`` (the training data's)."""
+        proprio = camera.proprio(states)
         if path is None:
             images = camera.render(states)
-            return cls(lambda rows: images[rows], len(images), device)
+            return cls(lambda rows: images[rows], proprio, device)
         if frames_digest(path) != digest:
             write_frames(path, len(states), camera.shape, lambda a, b: camera.render(states[a:b]), digest)
-        reader = FrameReader(path)
-        return cls(reader.read, len(reader), device)
+        return cls(FrameReader(path).read, proprio, device)
 
     def __len__(self) -> int:
         return self.count
 
-    def __getitem__(self, rows: torch.Tensor) -> torch.Tensor:
-        return torch.from_numpy(self.read(rows.cpu().numpy())).to(self.device)
+    def __getitem__(self, rows: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return torch.from_numpy(self.read(rows.cpu().numpy())).to(self.device), self.proprio[rows.to(self.device)]
 
 
 @dataclass
 class _Onsets:
     """The input where each recorded perturbation began, with its replay's label and kind."""
 
-    inputs: torch.Tensor   # (M, D) float32 states or (M, H, W, C) uint8 images
+    inputs: torch.Tensor | tuple  # (M, D) float32 states, or (M, H, W, C) uint8 images and (M, P) proprioception
     success: torch.Tensor  # (M,) float32
     kinds: torch.Tensor    # (M, G) one-hot
     names: tuple[str, ...]  # (G,) the kinds
@@ -240,7 +248,7 @@ class _Onsets:
                    torch.from_numpy(kinds).to(device), names)
 
     def beliefs(self, model: ModeClassifier) -> torch.Tensor:
-        return torch.softmax(model(self.inputs), dim=-1)
+        return torch.softmax(classify(model, self.inputs), dim=-1)
 
     def loss(self, model: ModeClassifier) -> torch.Tensor:
         return outcome_loss(self.beliefs(model), self.success, self.kinds)
@@ -295,26 +303,30 @@ class Trainer:
     """Trains a :class:`ModeClassifier`; ``run()`` returns the kept one-hypothesis model."""
 
     def __init__(self, data: TrajectorySet, feasibility: np.ndarray, config: TrainConfig,
-                 workdir: str | Path | None = None, device: torch.device | None = None, camera: Camera | None = None):
+                 workdir: str | Path | None = None, device: torch.device | None = None, camera: Camera | None = None,
+                 frames: Path | None = None):
         """With a ``camera`` the classifier is a CNN on its images of the states
-        (:mod:`~modeground.grounding.vision`), kept in ``workdir/frames.h5``; the
+        (:mod:`~modeground.grounding.vision`), kept in ``frames`` (default
+        ``workdir/frames.h5``); the
         dynamics loss, where weighted, still models the states."""
         self.started = time.perf_counter()
         self.seconds_before = 0.0  # spent in earlier sessions, up to the checkpoint resumed from
         self.config = config
         self.device = device or pick_device()
         self.workdir = Path(workdir) if workdir else None
-        if self.workdir and camera is not None:
-            self.workdir.mkdir(parents=True, exist_ok=True)  # for the frame file
-        self.data = _Batchable.of(data, self.device, config.weights.dynamics > 0, camera,
-                                  self.workdir / "frames.h5" if self.workdir else None)
+        if frames is None and self.workdir:
+            frames = self.workdir / "frames.h5"
+        if frames is not None and camera is not None:
+            frames.parent.mkdir(parents=True, exist_ok=True)
+        self.data = _Batchable.of(data, self.device, config.weights.dynamics > 0, camera, frames)
         self.data_sha256 = data.digest()
         self.feasibility = torch.as_tensor(feasibility, dtype=torch.float32, device=self.device)
         self.images = camera is not None
         self.eval_chunk = IMAGE_EVAL_CHUNK if self.images else EVAL_CHUNK
         if self.images:
             self.model = ImageModeClassifier(ImageClassifierConfig(
-                camera.shape, feasibility.shape[0], config.hidden, config.hypotheses), seed=config.seed).to(self.device)
+                camera.shape, feasibility.shape[0], config.hidden, config.hypotheses, views=camera.views,
+                proprio=camera.proprio_width), seed=config.seed).to(self.device)
         else:
             self.model = ModeClassifier(ClassifierConfig(
                 input_dim=data.states.shape[2], num_modes=feasibility.shape[0], hidden=config.hidden,
@@ -323,7 +335,7 @@ class Trainer:
                                        config.dynamics_sees_state).to(self.device)
                          if config.weights.dynamics > 0 else None)
         valid = data.states[data.mask]
-        self.model.set_normalization(self._normalization_sample(valid))
+        self.model.set_normalization(*self._normalization_sample(valid))
         self.low, self.high = torch.from_numpy(valid.min(0)), torch.from_numpy(valid.max(0))  # the prior's box
         self.valid_states = torch.from_numpy(valid).to(self.device) if config.prior_on_states else None
         self.optimizer = self._adam()
@@ -388,21 +400,22 @@ class Trainer:
             if self._uses_outcomes(weights):
                 loss = loss + weights.outcome * self.data.onsets.loss(self.model).sum()
             if weights.initial_mode_prior:
-                loss = loss + weights.initial_mode_prior * initial_mode_prior(self.model(self._prior_points())).sum()
+                loss = loss + weights.initial_mode_prior * initial_mode_prior(classify(self.model, self._prior_points())).sum()
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             self.optimizer.step()
             total += loss.item() / steps
         return {"loss": total / self.model.config.heads, "lr": learning_rate(self.config, self.epoch)}
 
-    def _normalization_sample(self, valid: np.ndarray) -> np.ndarray:
+    def _normalization_sample(self, valid: np.ndarray) -> tuple[np.ndarray, ...]:
         """What the classifier's input standardisation is fitted on: the valid states, or
-        up to ``NORMALIZATION_IMAGES`` distinct training images (a fixed draw)."""
+        up to ``NORMALIZATION_IMAGES`` distinct training images and their proprioception
+        (a fixed draw)."""
         if not self.images:
-            return valid
+            return (valid,)
         count = len(self.data.distinct)
         rows = np.sort(np.random.default_rng(0).choice(count, min(count, NORMALIZATION_IMAGES), replace=False))
-        return self.data.distinct[torch.from_numpy(rows)].cpu().numpy()
+        return tuple(x.cpu().numpy() for x in self.data.distinct[torch.from_numpy(rows)])
 
     def _prior_points(self) -> torch.Tensor:
         """Where the initial-mode prior acts: points drawn uniformly from the box the
@@ -554,7 +567,8 @@ def train_classifier(data: TrajectorySet, feasibility: np.ndarray, config: Train
     right grounding ends lower; another seed's race finds it. ``progress`` counts epochs
     over all restarts. Resumed, a one-restart state in ``workdir`` serves as restart 0,
     and restart 0's state as the one-restart training (:func:`_reuse_state`). ``camera``:
-    train on its images of the states instead (see :class:`Trainer`)."""
+    train on its images of the states instead (see :class:`Trainer`), rendered once into
+    ``workdir/frames.h5`` for every restart."""
     if config.restarts == 1:
         if resume and workdir:
             _reuse_state(Path(workdir) / "restart_0", Path(workdir), config)
@@ -566,7 +580,8 @@ def train_classifier(data: TrajectorySet, feasibility: np.ndarray, config: Train
         directory = Path(workdir) / f"restart_{r}" if workdir else None
         if resume and directory and r == 0:
             _reuse_state(Path(workdir), directory, restart)
-        runs.append(_train_once(data, feasibility, restart, directory, resume, tick, camera))
+        frames = Path(workdir) / "frames.h5" if workdir else None
+        runs.append(_train_once(data, feasibility, restart, directory, resume, tick, camera, frames))
     losses = [summary["final_losses"]["total"] for _, summary in runs]
     kept = int(np.argmin(losses))
     model, summary = runs[kept]
@@ -591,8 +606,9 @@ def _reuse_state(source: Path, target: Path, config: TrainConfig) -> None:
 
 def _train_once(data: TrajectorySet, feasibility: np.ndarray, config: TrainConfig, workdir: str | Path | None,
                 resume: bool, progress: Callable[[int, dict], None] | None,
-                camera: Camera | None = None) -> tuple[ModeClassifier | ImageModeClassifier, dict]:
-    trainer = Trainer(data, feasibility, config, workdir, camera=camera)
+                camera: Camera | None = None, frames: Path | None = None,
+                ) -> tuple[ModeClassifier | ImageModeClassifier, dict]:
+    trainer = Trainer(data, feasibility, config, workdir, camera=camera, frames=frames)
     model = trainer.run(resume=resume, progress=progress)
     seconds = trainer.seconds  # as saved with the last state: the losses below are a report
     final = {k: float(v[0]) for k, v in trainer.full_losses().items()}

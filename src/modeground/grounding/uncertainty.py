@@ -17,11 +17,12 @@ what the results and plots report beside each prediction.
 
 from __future__ import annotations
 
-from typing import Callable, Literal
+from typing import Literal
 
 import numpy as np
 import torch
 
+from modeground.frames import Camera, observe
 from modeground.grounding.model import ModeClassifier
 from modeground.grounding.vision import ImageModeClassifier
 from modeground.metrics import predicted_success
@@ -29,20 +30,19 @@ from modeground.metrics import predicted_success
 MEASURES = ("entropy", "disagreement")  # of a state; "outcome" is of a trajectory (outcome_disagreement)
 Measure = Literal["entropy", "disagreement"]
 Classifier = ModeClassifier | ImageModeClassifier
-Observe = Callable[[np.ndarray], np.ndarray]  # states (B, D) -> what the classifier reads (a camera's images)
 IMAGE_BATCH = 4096  # states rendered and classified at once by an image classifier: 50 MB of 64 x 64 images
 
 
 @torch.no_grad()
-def head_beliefs(model: Classifier, states: np.ndarray, observe: Observe | None = None) -> np.ndarray:
-    """``states: (N, D)`` -> ``(H, N, K) float32`` each hypothesis's mode belief; ``observe``
-    turns a batch of states into the classifier's input (None: the states themselves)."""
+def head_beliefs(model: Classifier, states: np.ndarray, camera: Camera | None = None) -> np.ndarray:
+    """``states: (N, D)`` -> ``(H, N, K) float32`` each hypothesis's mode belief; an image
+    classifier reads what ``camera`` observes of them (:func:`~modeground.frames.observe`)."""
     states = np.asarray(states, np.float32)
-    batch = 65536 if observe is None else IMAGE_BATCH
+    batch = 65536 if camera is None else IMAGE_BATCH
     parts = []
     for i in range(0, len(states), batch):
-        chunk = states[i:i + batch] if observe is None else observe(states[i:i + batch])
-        parts.append(model.beliefs(torch.from_numpy(chunk).to(model.device)).cpu())
+        inputs = (states[i:i + batch],) if camera is None else observe(camera, states[i:i + batch])
+        parts.append(model.beliefs(*(torch.from_numpy(x).to(model.device) for x in inputs)).cpu())
     return torch.cat(parts, dim=1).numpy()
 
 
@@ -58,24 +58,24 @@ def disagreement(beliefs: np.ndarray) -> np.ndarray:
     return 1.0 - counts.max(0) / beliefs.shape[0]
 
 
-def uncertainty(model: Classifier, states: np.ndarray, measure: Measure, observe: Observe | None = None) -> np.ndarray:
-    """``states: (..., D)`` -> ``(...)`` float32 ``measure`` of ``model``'s belief (``observe``
+def uncertainty(model: Classifier, states: np.ndarray, measure: Measure, camera: Camera | None = None) -> np.ndarray:
+    """``states: (..., D)`` -> ``(...)`` float32 ``measure`` of ``model``'s belief (``camera``
     as for :func:`head_beliefs`)."""
     if measure not in MEASURES:
         raise ValueError(f"unknown uncertainty measure {measure!r}; expected one of {', '.join(MEASURES)}")
     states = np.asarray(states, np.float32)
-    beliefs = head_beliefs(model, states.reshape(-1, states.shape[-1]), observe)
+    beliefs = head_beliefs(model, states.reshape(-1, states.shape[-1]), camera)
     value = predictive_entropy(beliefs) if measure == "entropy" else disagreement(beliefs)
     return value.astype(np.float32).reshape(states.shape[:-1])
 
 
 def outcome_disagreement(model: Classifier, states: np.ndarray, lengths: np.ndarray,
-                         feasibility: np.ndarray, observe: Observe | None = None) -> np.ndarray:
+                         feasibility: np.ndarray, camera: Camera | None = None) -> np.ndarray:
     """``states: (N, T, D)`` trajectories (``lengths: (N,)``) -> ``(N,)`` in [0, 1]: 4 p (1 - p)
     for the share p of hypotheses whose mode sequence succeeds under ``feasibility``
     (0: all agree; 1: an even split)."""
     n, t, d = states.shape
-    beliefs = head_beliefs(model, states.reshape(-1, d), observe).reshape(model.config.heads, n, t, -1)
+    beliefs = head_beliefs(model, states.reshape(-1, d), camera).reshape(model.config.heads, n, t, -1)
     votes = np.stack([predicted_success(head.argmax(-1), feasibility, lengths) for head in beliefs])
     share = votes.mean(0)
     return (4.0 * share * (1.0 - share)).astype(np.float32)

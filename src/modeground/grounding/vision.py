@@ -13,7 +13,14 @@ the heads see is where things are in the image, which is what a mode depends on.
 encoder serves every hypothesis: H encoders would cost H times as much on a CPU, where
 the convolutions are nearly all of the time; the hypotheses differ in their heads.
 
-``forward(images: (..., H, W, C) uint8) -> logits (heads, ..., K)``. A checkpoint is a
+Several camera views arrive stacked along the channels, ``views`` of ``C / views`` each;
+each view has its own encoder (grouped convolutions: one call, no weights across views),
+as robomimic gives each camera its own, since one view's pixels say nothing about where
+another's are. Proprioception (``proprio`` low-dimensional features: the end effector's
+pose and the gripper, say), standardised like states, joins the keypoints at the heads.
+
+``forward(images: (..., H, W, C) uint8, proprio: (..., P) float32 | None) -> logits
+(heads, ..., K)``. A checkpoint is a
 ``model.safetensors`` and a ``model.json`` of kind ``"cnn"``, as for the state classifier.
 """
 
@@ -35,7 +42,8 @@ from modeground.nn import batched_forward, batched_layers
 class ImageClassifierConfig:
     """``image_shape``: (H, W, C) of the uint8 images; ``channels``: the convolutions' widths
     (the first a stride-``patch`` patch embedding, the rest 3 x 3); their last width is the
-    number of keypoints, each giving 2 features to the heads."""
+    number of keypoints per view, each giving 2 features to the heads; ``views``: camera
+    views stacked along C; ``proprio``: low-dimensional inputs beside the images."""
 
     image_shape: tuple[int, int, int]
     num_modes: int
@@ -43,6 +51,12 @@ class ImageClassifierConfig:
     heads: int = 1
     channels: tuple[int, ...] = (8, 8)
     patch: int = 4
+    views: int = 1
+    proprio: int = 0
+
+    def __post_init__(self) -> None:
+        if self.image_shape[2] % self.views:
+            raise ValueError(f"{self.image_shape[2]} image channels do not split into {self.views} views")
 
 
 def spatial_softmax(maps: torch.Tensor, temperature: float = 0.05) -> torch.Tensor:
@@ -68,20 +82,22 @@ class ImageModeClassifier(nn.Module):
     def __init__(self, config: ImageClassifierConfig, seed: int = 0):
         super().__init__()
         self.config = config
-        channels, layers = config.image_shape[2], []
+        channels, layers, views = config.image_shape[2], [], config.views
         with torch.random.fork_rng(devices=[]):  # the encoder's initialisation, from the seed, leaving torch's own stream
             torch.manual_seed(seed)
             for i, width in enumerate(config.channels):
                 if i == 0:
-                    layers.append(nn.Conv2d(channels, width, config.patch, stride=config.patch))
+                    layers.append(nn.Conv2d(channels, width * views, config.patch, stride=config.patch, groups=views))
                 else:
-                    layers += [nn.ReLU(), nn.Conv2d(channels, width, 3, padding=1)]
-                channels = width
+                    layers += [nn.ReLU(), nn.Conv2d(channels, width * views, 3, padding=1, groups=views)]
+                channels = width * views
         self.encoder = nn.Sequential(*layers)
-        sizes = (2 * channels, *config.hidden, config.num_modes)
+        sizes = (2 * channels + config.proprio, *config.hidden, config.num_modes)
         self.weights, self.biases = batched_layers(sizes, config.heads, seed)
         self.register_buffer("input_mean", torch.zeros(config.image_shape))
         self.register_buffer("input_scale", torch.ones(()))
+        self.register_buffer("proprio_mean", torch.zeros(config.proprio))
+        self.register_buffer("proprio_scale", torch.ones(config.proprio))
 
     @property
     def device(self) -> torch.device:
@@ -91,12 +107,17 @@ class ImageModeClassifier(nn.Module):
         """The encoder's: every hypothesis's, with no dimension of hypotheses (kept whole when one is kept)."""
         return list(self.encoder.parameters())
 
-    def set_normalization(self, images: np.ndarray) -> None:
-        """Standardise inputs by the mean image of ``images: (M, H, W, C) uint8`` and their spread about it."""
+    def set_normalization(self, images: np.ndarray, proprio: np.ndarray | None = None) -> None:
+        """Standardise inputs by the mean image of ``images: (M, H, W, C) uint8`` and their
+        spread about it, and ``proprio: (M, P)`` by each column's mean and deviation."""
         images = torch.as_tensor(images).float()
         mean = images.mean(0)
         self.input_mean.copy_(mean)
         self.input_scale.copy_((images - mean).std().clamp_min(1e-3))
+        if self.config.proprio:
+            proprio = torch.as_tensor(proprio).float()
+            self.proprio_mean.copy_(proprio.mean(0))
+            self.proprio_scale.copy_(proprio.std(0).clamp_min(1e-6))
 
     def features(self, images: torch.Tensor) -> torch.Tensor:
         """``images: (B, H, W, C) uint8`` -> ``(B, 2 * keypoints)``.
@@ -105,38 +126,47 @@ class ImageModeClassifier(nn.Module):
         ``conv((x - m) / s) = conv_{W/s}(x) - conv_{W/s}(m)``, which spares an elementwise
         pass over every image (a third of the training time, measured)."""
         first = self.encoder[0]
-        weight = first.weight / self.input_scale
-        offset = F.conv2d(self.input_mean.permute(2, 0, 1)[None], weight, stride=first.stride)
-        x = F.conv2d(images.permute(0, 3, 1, 2).float(), weight, first.bias, stride=first.stride) - offset
-        return spatial_softmax(self.encoder[1:](x))
+        weight, groups = first.weight / self.input_scale, self.config.views
+        offset = F.conv2d(self.input_mean.permute(2, 0, 1)[None], weight, stride=first.stride, groups=groups)
+        x = F.conv2d(images.permute(0, 3, 1, 2).float(), weight, first.bias, stride=first.stride, groups=groups)
+        return spatial_softmax(self.encoder[1:](x - offset))
 
-    def forward(self, images: torch.Tensor) -> torch.Tensor:
+    def forward(self, images: torch.Tensor, proprio: torch.Tensor | None = None) -> torch.Tensor:
         lead = images.shape[:-3]
         features = self.features(images.reshape(-1, *images.shape[-3:]))
+        if self.config.proprio:
+            if proprio is None:
+                raise ValueError(f"this classifier reads {self.config.proprio} proprioceptive inputs beside the images")
+            proprio = (proprio.reshape(-1, self.config.proprio) - self.proprio_mean) / self.proprio_scale
+            features = torch.cat([features, proprio], dim=1)
         x = batched_forward(features[None].expand(self.config.heads, -1, -1), self.weights, self.biases)
         return x.reshape(self.config.heads, *lead, self.config.num_modes)
 
-    def beliefs(self, images: torch.Tensor) -> torch.Tensor:
-        return torch.softmax(self.forward(images), dim=-1)
+    def beliefs(self, images: torch.Tensor, proprio: torch.Tensor | None = None) -> torch.Tensor:
+        return torch.softmax(self.forward(images, proprio), dim=-1)
 
     def keep_head(self, head: int) -> ImageModeClassifier:
         """A one-hypothesis classifier: the shared encoder and head ``head``."""
         single = type(self)(ImageClassifierConfig(**{**asdict(self.config), "heads": 1}))
         with torch.no_grad():
             single.encoder.load_state_dict(self.encoder.state_dict())
-            single.input_mean.copy_(self.input_mean)
-            single.input_scale.copy_(self.input_scale)
+            for name in ("input_mean", "input_scale", "proprio_mean", "proprio_scale"):
+                getattr(single, name).copy_(getattr(self, name))
             for dst, src in zip([*single.weights, *single.biases], [*self.weights, *self.biases]):
                 dst.copy_(src[head:head + 1])
         return single.to(self.device)
 
     @torch.no_grad()
-    def predict(self, images: np.ndarray, head: int = 0, batch: int = 4096) -> np.ndarray:
-        """``images: (..., H, W, C) uint8`` -> ``(...) int64`` most likely mode under ``head``."""
+    def predict(self, images: np.ndarray, proprio: np.ndarray | None = None, head: int = 0,
+                batch: int = 4096) -> np.ndarray:
+        """``images: (..., H, W, C) uint8``, ``proprio: (..., P)`` -> ``(...) int64`` most likely mode under ``head``."""
         images = np.asarray(images, dtype=np.uint8)
         flat = images.reshape(-1, *images.shape[-3:])
-        out = [self.forward(torch.from_numpy(flat[i:i + batch]).to(self.device))[head].argmax(-1).cpu()
-               for i in range(0, len(flat), batch)]
+        extra = None if proprio is None else np.asarray(proprio, np.float32).reshape(len(flat), -1)
+        out = []
+        for i in range(0, len(flat), batch):
+            part = None if extra is None else torch.from_numpy(extra[i:i + batch]).to(self.device)
+            out.append(self.forward(torch.from_numpy(flat[i:i + batch]).to(self.device), part)[head].argmax(-1).cpu())
         return torch.cat(out).numpy().reshape(images.shape[:-3])
 
     # --- checkpoints -------------------------------------------------------------------

@@ -37,6 +37,8 @@ class TopDownCamera:
     task: PolygonTask
     size: int = 64
     marker_radius: float = 3.0
+    views = 1
+    proprio_width = 0  # the image is the whole state
 
     def __post_init__(self) -> None:
         self.table = self._table()
@@ -44,6 +46,9 @@ class TopDownCamera:
     @property
     def shape(self) -> tuple[int, int, int]:
         return self.size, self.size, 3
+
+    def proprio(self, states: np.ndarray) -> np.ndarray:
+        return np.zeros((*np.shape(states)[:-1], 0), np.float32)
 
     def pixel_centres(self) -> np.ndarray:
         """``(size, size, 2)`` the (x, y) table position of each pixel's centre."""

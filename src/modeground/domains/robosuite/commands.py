@@ -66,6 +66,11 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
                   attractors: str = typer.Option(POLICY.attractors, help="GLiDE+BC's attractors: 'goal' (at the "
                                                  "plan's goal feature of each mode) or 'eef' (the authors')"),
                   replan: bool = typer.Option(True, help="on a setback, ask the LLM which mode to resume"),
+                  observations: str = typer.Option("state", help="what the grounding classifier reads: state "
+                                                   "(the features), image (agentview and eye-in-hand images) or "
+                                                   "mask (the object's mask in the eye-in-hand view), the last two "
+                                                   "with the end effector's pose and the gripper, by a CNN"),
+                  image_size: int = typer.Option(84, help="the camera images' side in pixels"),
                   epochs: Optional[int] = EPOCHS_OPTION, hypotheses: Optional[int] = HYPOTHESES_OPTION,
                   restarts: Optional[int] = RESTARTS_OPTION,
                   budget: Optional[int] = BUDGET_OPTION, sampling: str = SAMPLING_OPTION,
@@ -86,8 +91,10 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
             raise InputError("give either '--budget' or '--replays'/'--probe-rounds'")
         policy = replace(POLICY, episodes=episodes, seeds=policy_seeds, demos=policy_demos, attractors=attractors,
                          replan=replan)
-        domain = RobosuiteDomain(RobosuiteSettings.for_task(task, push_releases, policies=policies, policy=policy))
-        config = RobosuiteDomain.run_config(task, seed, push_releases)
+        config = RobosuiteDomain.run_config(task, seed, push_releases, observations)
+        domain = RobosuiteDomain(RobosuiteSettings.for_task(
+            task, push_releases, policies=policies, policy=policy, observations=observations, image_size=image_size,
+            render_workers=workers or config.workers))
         config = replace(config, replays=replace(config.replays, count=replays or config.replays.count),
                          probes=replace(config.probes, rounds=probe_rounds))
         config = finish_run_config(config, domain, seed, ablations=ablations, epochs=epochs, hypotheses=hypotheses,

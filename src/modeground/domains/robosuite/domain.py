@@ -16,6 +16,7 @@ import numpy as np
 
 from modeground.config import RunConfig
 from modeground.domain import Domain, Feature, GroundTruth
+from modeground.domains.robosuite.cameras import OBSERVATIONS, SceneCamera
 from modeground.domains.robosuite.dataset import episode_to_trajectory, load_episodes, to_trajectory_set, true_modes
 from modeground.domains.robosuite.episode import Episode
 from modeground.domains.robosuite.policies import PolicySettings
@@ -32,6 +33,7 @@ from modeground.spec import TaskSpec
 UNCERTAIN_POOL = 10  # uniform candidates drawn per replay that active sampling keeps
 ABLATIONS = ("no_outcome_loss", "no_dynamics", "no_dynamics_state", "no_prediction_losses", "no_feature_selection",
              "kmeans")  # Table 2, and the beyond-the-paper terms
+CNN_PATCH = 4  # ImageClassifierConfig's default patch, which the image size must be a multiple of
 
 
 def manipulation_train_config(push_releases: int = 0) -> TrainConfig:
@@ -74,13 +76,30 @@ def describe(name: str, task: ManipulationTask) -> str:
 class RobosuiteSettings:
     """``task``: lift, can or square; ``replay``: how replays are perturbed and when they
     end; ``probes``: push releases and release probes (beyond the paper); ``policies``:
-    also evaluate BC and GLiDE+BC (Table 3) with ``policy``."""
+    also evaluate BC and GLiDE+BC (Table 3) with ``policy``; ``observations``: what the
+    grounding classifier reads, the features (``state``) or camera images or the object's
+    mask with proprioception (:mod:`.cameras`), ``image_size`` pixels square, rendered in
+    ``render_workers`` processes."""
 
     task: str = "lift"
     replay: ReplayConfig = field(default_factory=ReplayConfig)
     probes: ProbeConfig = field(default_factory=ProbeConfig)
     policies: bool = False
     policy: PolicySettings = field(default_factory=PolicySettings)
+    observations: str = "state"
+    image_size: int = 84
+    render_workers: int = 2
+
+    def __post_init__(self) -> None:
+        if self.observations not in OBSERVATIONS:
+            raise InputError(f"option '--observations' is {self.observations!r}; expected one of "
+                             f"{', '.join(OBSERVATIONS)}")
+        if self.image_size < 4 * CNN_PATCH or self.image_size % CNN_PATCH:
+            raise InputError(f"option '--image-size' is {self.image_size}; expected a multiple of {CNN_PATCH}, "
+                             f"at least {4 * CNN_PATCH}")
+        if self.policies and self.observations != "state":
+            raise InputError("option '--policies' needs '--observations state': the policies' mode monitor reads "
+                             "a state classifier at run time")
 
     @classmethod
     def for_task(cls, task: str, push_releases: int | None = None, **fields) -> RobosuiteSettings:
@@ -104,9 +123,10 @@ class RobosuiteDomain(Domain):
         self.features = tuple(Feature(name, describe(name, self.task), width) for name, width in self.task.features)
         self._sim = None
         self._paths: tuple[list[Episode], list[ReplayPath]] | None = None
+        self._camera: SceneCamera | None = None
 
-    def __getstate__(self) -> dict:  # a worker process makes its own simulator
-        return {**self.__dict__, "_sim": None, "_paths": None}
+    def __getstate__(self) -> dict:  # a worker process makes its own simulator, and replays see no camera
+        return {**self.__dict__, "_sim": None, "_paths": None, "_camera": None}
 
     @property
     def sim(self):
@@ -117,18 +137,32 @@ class RobosuiteDomain(Domain):
         return self._sim
 
     @staticmethod
-    def run_config(task: str, seed: int = 0, push_releases: int | None = None) -> RunConfig:
+    def run_config(task: str, seed: int = 0, push_releases: int | None = None,
+                   observations: str = "state") -> RunConfig:
         """``run robosuite``'s defaults for ``task``: 10 demonstrations, 200 replays in 2
-        workers, every ablation, and the training that goes with the task's push releases."""
+        workers, every ablation, and the training that goes with the task's push releases.
+        On images or masks the ablations are k-means alone, beside the state classifier
+        on the same replays (each CNN ablation would cost a CNN's training)."""
         push = get_task(task).push_releases if push_releases is None else push_releases
         return RunConfig(seed=seed, demos=10, replays=replace(RunConfig().replays, count=200), workers=2,
-                         train=replace(manipulation_train_config(push), seed=seed), ablations=ABLATIONS)
+                         train=replace(manipulation_train_config(push), seed=seed),
+                         ablations=ABLATIONS if observations == "state" else ("kmeans",))
 
     def settings(self) -> dict:
         return asdict(self.config)
 
     def train_config(self) -> TrainConfig:
         return manipulation_train_config(self.config.probes.push_releases)
+
+    def camera(self) -> SceneCamera | None:
+        """The cameras of ``observations`` image or mask (None for states); they see the
+        records this domain has laid out (:meth:`trajectories`)."""
+        if self.config.observations == "state":
+            return None
+        if self._camera is None:
+            self._camera = SceneCamera(self.task, self.feature_names, self.config.observations,
+                                       self.config.image_size, self.config.render_workers, self.sim.model_xml)
+        return self._camera
 
     # --- demonstrations -----------------------------------------------------------------
 
@@ -203,6 +237,10 @@ class RobosuiteDomain(Domain):
         return [replay_one(self.sim, paths[d], p, self.config.replay) for d, p in draws]
 
     def trajectories(self, records: list[Episode]):
+        """The records as a trajectory set; the camera, where there is one, keeps their MuJoCo states."""
+        camera = self.camera()
+        for record in records if camera is not None else ():
+            camera.register(record.features, record.states)
         return to_trajectory_set(self.task, records)
 
     def save_records(self, records: list[Episode], path: Path) -> None:
@@ -221,7 +259,11 @@ class RobosuiteDomain(Domain):
 
     def extra_results(self, run) -> dict:
         attempts = [d.attrs.get("attempt") for d in run.demos]  # none in demonstrations read from a file
-        extra = {"task": self.task.name, "demo_attempts": None if None in attempts else max(attempts) + 1}
+        extra = {"task": self.task.name, "demo_attempts": None if None in attempts else max(attempts) + 1,
+                 "observations": self.config.observations}
+        if self._camera is not None and self._camera.rendered:  # none where every image was in a frame file
+            extra.update(rendered_images=self._camera.rendered, render_seconds=self._camera.seconds,
+                         render_seconds_per_1000=1000 * self._camera.seconds / self._camera.rendered)
         if self.config.policies:
             from modeground.domains.robosuite.policies import evaluate_policies
 
