@@ -58,3 +58,25 @@ def test_training_on_images_writes_its_frames_once_and_moves_the_encoder(tmp_pat
     predicted = grounding.predict(grid)
     assert predicted.shape == (400,) and np.array_equal(predicted, model.predict(camera.render(grid)))
     assert grounding.uncertainty(grid).shape == (400,)
+
+
+def test_each_view_has_its_own_encoder_and_proprioception_reaches_the_heads(tmp_path):
+    config = ImageClassifierConfig((16, 16, 6), num_modes=3, views=2, proprio=2)
+    model = ImageModeClassifier(config, seed=0)
+    rng = np.random.default_rng(0)
+    images = rng.integers(0, 256, (4, 16, 16, 6), dtype=np.uint8)
+    proprio = rng.normal(size=(4, 2)).astype(np.float32)
+    model.set_normalization(images, proprio)
+    keypoints = model.features(torch.from_numpy(images))  # (4, 2 * 16): view 0's 8 maps, then view 1's
+    changed = images.copy()
+    changed[..., 3:] = 255 - changed[..., 3:]  # the second view only
+    moved = model.features(torch.from_numpy(changed))
+    rows = torch.tensor([*range(0, 8), *range(16, 24)])  # view 0's rows, then its columns
+    assert torch.equal(keypoints[:, rows], moved[:, rows])
+    assert not torch.allclose(keypoints, moved)
+    x, p = torch.from_numpy(images), torch.from_numpy(proprio)
+    assert not torch.allclose(model(x, p), model(x, p + 1.0))
+    model.save(tmp_path / "m")
+    loaded, _ = load_segmenter(tmp_path / "m")
+    assert loaded.config == config and torch.equal(loaded.proprio_scale, model.proprio_scale)
+    assert np.array_equal(loaded.predict(images, proprio), model.predict(images, proprio))

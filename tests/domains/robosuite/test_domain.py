@@ -238,3 +238,28 @@ def test_run_robosuite_spends_an_active_budget_aimed_by_mode_disagreement(tmp_pa
     entropy = np.load(out / "uncertainty.npz")["demo_entropy"]
     assert entropy.shape[0] == 2 and np.nanmax(entropy) <= np.log(3) + 1e-6
     assert results["uncertainty"]["demo_entropy_max"] == pytest.approx(float(np.nanmax(entropy)))
+
+
+@pytest.mark.robosuite
+@pytest.mark.slow
+def test_run_robosuite_from_masks_renders_each_image_once_and_resumes(tmp_path):
+    from typer.testing import CliRunner
+
+    from modeground.cli import app
+
+    out = tmp_path / "run"
+    args = ["run", "robosuite", "--task", "lift", "--demos", "2", "--replays", "4", "--workers", "1", "--epochs", "2",
+            "--hypotheses", "2", "--observations", "mask", "--image-size", "32", "--out", str(out)]
+    first = CliRunner().invoke(app, args)
+    assert first.exit_code == 0, first.output
+    results = json.loads((out / "results.json").read_text())
+    assert results["observations"] == "mask" and set(results["ablations"]) == {"kmeans", "states"}
+    meta = json.loads((out / "model" / "model.json").read_text())
+    assert meta["kind"] == "cnn" and meta["image_shape"] == [32, 32, 1] and meta["proprio"] == 8
+    assert [p.relative_to(out).as_posix() for p in out.rglob("frames.h5")] == ["model/frames.h5"]  # both restarts'
+    assert results["rendered_images"] > 0 and 0.0 <= results["mode_accuracy"] <= 1.0
+    again = CliRunner().invoke(app, args)
+    assert again.exit_code == 0, again.output
+    rerun = json.loads((out / "results.json").read_text())
+    assert rerun["mode_accuracy"] == results["mode_accuracy"]
+    assert rerun["rendered_images"] < results["rendered_images"]  # the training images were in the frame file

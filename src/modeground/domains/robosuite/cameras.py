@@ -48,15 +48,17 @@ _renderer: tuple[tuple, SceneRenderer] | None = None  # this process's renderer,
 
 
 class SceneRenderer:
-    """A simulator with an offscreen renderer: flattened MuJoCo states -> images or masks."""
+    """A simulator with an offscreen renderer: flattened MuJoCo states -> images or masks,
+    of the model ``model_xml`` (default: the task's, as a fresh simulator builds it)."""
 
-    def __init__(self, task: ManipulationTask, observations: str, size: int, model_xml: str):
+    def __init__(self, task: ManipulationTask, observations: str, size: int, model_xml: str | None = None):
         import mujoco
 
         from modeground.domains.robosuite.sim import ManipulationSim
 
         self.sim = ManipulationSim(task, rendering=True)
-        self.sim.load_model(model_xml)
+        if model_xml is not None:
+            self.sim.load_model(model_xml)
         self.observations, self.size = observations, size
         mjsim = self.sim.env.sim
         mjsim.model.vis.quality.offsamples = 0
