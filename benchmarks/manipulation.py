@@ -1,6 +1,8 @@
 """Manipulation benchmarks (the [robosuite] extra). Run on demand, not as a test:
 
     python benchmarks/manipulation.py table --tasks lift can square --out bench/robosuite.json
+    python benchmarks/manipulation.py table --observations image --tasks lift can --out bench/pixels.json
+    python benchmarks/manipulation.py pixels --out bench/pixels.json   # docs/pixels.md's robosuite table
     python benchmarks/manipulation.py throughput --task lift --replays 40
     python benchmarks/manipulation.py show --out bench/robosuite.json   # the README's Table 2
     python benchmarks/manipulation.py step --run bench/robosuite_square_0
@@ -8,8 +10,10 @@
         --set weights.dynamics=5.0 [--extra more_replays.hdf5] [--seed S]
 
 ``table`` runs ``modeground run robosuite`` per task (defaults: 10 demos, 200 replays,
-2 workers) into bench/robosuite_<task>/ and records its results and wall time; rows
-already in --out are skipped. ``throughput`` compares, in one process, the step rate of
+2 workers) into bench/robosuite_<task>_<seed>/ (``robosuite_<task>_<observations>_<seed>``
+from images or masks) and records its results and wall time; rows already in --out are
+skipped. ``pixels`` shows the image and mask rows beside the state classifier trained on
+the same replays. ``throughput`` compares, in one process, the step rate of
 one simulator with that of the worker pool. ``step`` times, in one process, the forward
 and backward pass of one race batch's losses (all hypotheses; the outcome loss, the prior
 and the optimizer step left out) on a run directory's demos and replays, with and without
@@ -40,18 +44,37 @@ METHODS = ("GLiDE", *ABLATIONS)
 
 def table(args) -> None:
     rows = json.loads(args.out.read_text()) if args.out.is_file() else []
+    seen = args.observations
     for task in args.tasks:
-        if any(r["task"] == task and r["seed"] == args.seed for r in rows):
+        if any(r["task"] == task and r["seed"] == args.seed and r.get("observations", "state") == seen for r in rows):
             continue
-        run = args.out.parent / f"robosuite_{task}_{args.seed}"
+        run = args.out.parent / (f"robosuite_{task}_{args.seed}" if seen == "state" else
+                                 f"robosuite_{task}_{seen}_{args.seed}")
         started = time.perf_counter()
         subprocess.run([sys.executable, "-m", "modeground", "run", "robosuite", "--task", task, "--seed",
                         str(args.seed), "--replays", str(args.replays), "--workers", str(args.workers),
-                        "--out", str(run)], check=True)
+                        "--observations", seen, "--out", str(run)], check=True)
         results = json.loads((run / "results.json").read_text())
         rows.append({**results, "wall_seconds": time.perf_counter() - started})
         write_json_atomic(args.out, rows)
-    show(args)
+    pixels(args) if seen != "state" else show(args)
+
+
+def pixels(args) -> None:
+    """One line per image or mask run: its CNN's mode accuracy beside the state classifier's
+    and k-means' on the same replays, and what the run cost."""
+    rows = sorted((r for r in json.loads(args.out.read_text()) if r.get("observations", "state") != "state"),
+                  key=lambda r: (r["task"], r["observations"], r["seed"]))
+    print("| Task | Seed | Reads | CNN | States | k-means | Rendering (s / 1000 images) | CNN training | "
+          "Whole run | Peak (main + largest worker) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        a = r["ablations"]
+        print(f"| {r['task']} | {r['seed']} | {r['observations']} | {r['mode_accuracy']:.3f} | "
+              f"{a['states']['mode_accuracy']:.3f} | {a['kmeans']['mode_accuracy']:.3f} | "
+              f"{r.get('rendered_images', 0)} images, {_amount(r, 'render_seconds_per_1000', 's')} | "
+              f"{_amount(r, 'train_seconds', 's')} | {_amount(r, 'wall_seconds', 's')} | "
+              f"{_amount(r, 'peak_memory_mb', 'MB')} + {_amount(r, 'peak_worker_memory_mb', 'MB')} |")
 
 
 def show(args) -> None:
@@ -209,9 +232,12 @@ def main() -> None:
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--replays", type=int, default=200)
     t.add_argument("--workers", type=int, default=2)
+    t.add_argument("--observations", default="state", choices=["state", "image", "mask"])
     t.add_argument("--out", type=Path, default=Path("bench/robosuite.json"))
     s = sub.add_parser("show")
     s.add_argument("--out", type=Path, default=Path("bench/robosuite.json"))
+    x = sub.add_parser("pixels")
+    x.add_argument("--out", type=Path, default=Path("bench/pixels.json"))
     p = sub.add_parser("throughput")
     p.add_argument("--task", default="lift")
     p.add_argument("--replays", type=int, default=40)
@@ -228,7 +254,8 @@ def main() -> None:
     g.add_argument("--extra", nargs="*", type=Path, default=[], help="more replay files, same layout")
     g.add_argument("--log", type=Path, default=Path("bench/retrain.json"))
     args = parser.parse_args()
-    {"table": table, "show": show, "throughput": throughput, "step": step, "retrain": retrain}[args.command](args)
+    {"table": table, "show": show, "pixels": pixels, "throughput": throughput, "step": step,
+     "retrain": retrain}[args.command](args)
 
 
 if __name__ == "__main__":

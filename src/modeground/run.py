@@ -133,6 +133,7 @@ def run(domain: Domain, config: RunConfig, out: str | Path, progress: Progress |
     state.results.update(domain.extra_results(state))
     state.results.update(oracle_costs(state.log))
     state.results["peak_memory_mb"] = peak_memory_mb()
+    state.results["peak_worker_memory_mb"] = peak_memory_mb(resource.RUSAGE_CHILDREN)
     write_json_atomic(out / "results.json", state.results)
     return state.results
 
@@ -525,7 +526,9 @@ def _uncertainty(state: RunState, demo_set: TrajectorySet, truth) -> tuple[np.nd
     return demo_entropy, maps
 
 
-def peak_memory_mb() -> float:
-    """This process's peak resident memory, in MB."""
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+def peak_memory_mb(who: int = resource.RUSAGE_SELF) -> float:
+    """This process's peak resident memory, in MB; with ``RUSAGE_CHILDREN``, that of the
+    largest of its finished worker processes (replays, rendering, rollouts), which ran
+    beside it."""
+    peak = resource.getrusage(who).ru_maxrss
     return peak / (1024 * 1024) if platform.system() == "Darwin" else peak / 1024
