@@ -142,11 +142,16 @@ class RobosuiteDomain(Domain):
         """``run robosuite``'s defaults for ``task``: 10 demonstrations, 200 replays in 2
         workers, every ablation, and the training that goes with the task's push releases.
         On images or masks the ablations are k-means alone, beside the state classifier
-        on the same replays (each CNN ablation would cost a CNN's training)."""
+        on the same replays (each CNN ablation would cost a CNN's training), and the CNN
+        trains half the epochs (race and annealing halved too) in one restart: the state
+        schedule, 2 x 200 epochs, would take 55 minutes on Lift's 13,600 distinct images
+        (2 cores: 8 s an epoch; chosen for the time, before any accuracy was measured)."""
         push = get_task(task).push_releases if push_releases is None else push_releases
+        train = replace(manipulation_train_config(push), seed=seed)
+        if observations != "state":
+            train = replace(train, epochs=100, race_epochs=15, anneal_epochs=15, restarts=1)
         return RunConfig(seed=seed, demos=10, replays=replace(RunConfig().replays, count=200), workers=2,
-                         train=replace(manipulation_train_config(push), seed=seed),
-                         ablations=ABLATIONS if observations == "state" else ("kmeans",))
+                         train=train, ablations=ABLATIONS if observations == "state" else ("kmeans",))
 
     def settings(self) -> dict:
         return asdict(self.config)
