@@ -178,5 +178,7 @@ class ImageModeClassifier(nn.Module):
     def load(cls, directory: str | Path) -> ImageModeClassifier:
         raw, tensors = read_checkpoint(directory)
         model = cls(ImageClassifierConfig(**{**raw, **{k: tuple(raw[k]) for k in ("image_shape", "hidden", "channels")}}))
+        for name in ("proprio_mean", "proprio_scale"):  # none in a checkpoint of 0.5.0, which read images alone
+            tensors.setdefault(name, getattr(model, name))
         model.load_state_dict(tensors)
         return model

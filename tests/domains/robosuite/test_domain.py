@@ -263,3 +263,5 @@ def test_run_robosuite_from_masks_renders_each_image_once_and_resumes(tmp_path):
     rerun = json.loads((out / "results.json").read_text())
     assert rerun["mode_accuracy"] == results["mode_accuracy"]
     assert rerun["rendered_images"] < results["rendered_images"]  # the training images were in the frame file
+    refused = CliRunner().invoke(app, ["rollout", "robosuite", "--run", str(out)])
+    assert refused.exit_code == 2 and "reads masks" in refused.output

@@ -40,6 +40,11 @@ def rollout_run(run: Path, method: str, setting: str, settings: PolicySettings, 
     if config.get("domain") != "robosuite":
         raise InputError(f"field 'domain' is {config.get('domain')!r}; expected a 'run robosuite' folder",
                          str(config_path))
+    observations = config["domain_settings"].get("observations", "state")
+    if observations != "state":
+        raise InputError(f"this run's grounding reads {observations}s, and the policies' mode monitor reads a state "
+                         "classifier at run time; roll out a 'run robosuite --observations state' folder",
+                         str(config_path))
     domain = RobosuiteDomain(RobosuiteSettings.for_task(config["domain_settings"]["task"]))
     spec = TaskSpec.load(Path(run) / "spec.json")
     grounding = load_grounding(Path(run) / "model", domain.feature_names, spec)
