@@ -66,7 +66,7 @@ def pixels(args) -> None:
     rows = sorted((r for r in json.loads(args.out.read_text()) if r.get("observations", "state") != "state"),
                   key=lambda r: (r["task"], r["observations"], r["seed"]))
     print("| Task | Seed | Reads | CNN | States | k-means | Rendering (s / 1000 images) | CNN training | "
-          "Whole run | Peak (main + largest worker) |")
+          "Whole run | Peak: run process / with its workers |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         a = r["ablations"]
@@ -74,7 +74,7 @@ def pixels(args) -> None:
               f"{a['states']['mode_accuracy']:.3f} | {a['kmeans']['mode_accuracy']:.3f} | "
               f"{r.get('rendered_images', 0)} images, {_amount(r, 'render_seconds_per_1000', 's')} | "
               f"{_amount(r, 'train_seconds', 's')} | {_amount(r, 'wall_seconds', 's')} | "
-              f"{_amount(r, 'peak_memory_mb', 'MB')} + {_amount(r, 'peak_worker_memory_mb', 'MB')} |")
+              f"{_amount(r, 'peak_memory_mb', 'MB')} / {_amount(r, 'peak_memory_with_workers_mb', 'MB')} |")
 
 
 def show(args) -> None:

@@ -14,8 +14,6 @@ A folder made with other settings is refused, with the setting named
 from __future__ import annotations
 
 import json
-import platform
-import resource
 import shutil
 import time
 import zlib
@@ -32,12 +30,13 @@ from modeground.domain import Domain
 from modeground.errors import InputError
 from modeground.execute import Executor, chunks, replay_to_file
 from modeground.grounding.ablations import check_ablation
-from modeground.grounding.fit import Grounding, fit_grounding, load_segmenter
+from modeground.grounding.fit import Grounding, fit_grounding, load_segmenter, training_with_camera
 from modeground.grounding.refine import fine_tune
 from modeground.grounding.train import TrainConfig
 from modeground.grounding.uncertainty import Classifier
 from modeground.io import atomic_path, json_form, read_json, with_defaults, write_json_atomic
 from modeground.llm.planner import plan_task
+from modeground.memory import MemorySampler, peak_memory_mb
 from modeground.metrics import label_accuracy, mode_accuracy
 from modeground.spec import TaskSpec
 
@@ -123,17 +122,18 @@ def run(domain: Domain, config: RunConfig, out: str | Path, progress: Progress |
         (out / "plan_reply.txt").write_text(reply)
     state = RunState(domain, config, out, spec, StageLog(out / "stages.json"), Executor(config.workers), progress)
     state.results = {"domain": domain.name, "seed": config.seed, "version": __version__}
-    state.demos = _demonstrations(state, given)
-    state.data = _replays(state)
-    state.test = _test_replays(state)
-    _aimed_replays(state)
-    _train_with_probes(state)
-    methods = _ablations(state)
-    _evaluate(state, methods)
-    state.results.update(domain.extra_results(state))
+    with MemorySampler() as memory:
+        state.demos = _demonstrations(state, given)
+        state.data = _replays(state)
+        state.test = _test_replays(state)
+        _aimed_replays(state)
+        _train_with_probes(state)
+        methods = _ablations(state)
+        _evaluate(state, methods)
+        state.results.update(domain.extra_results(state))
     state.results.update(oracle_costs(state.log))
     state.results["peak_memory_mb"] = peak_memory_mb()
-    state.results["peak_worker_memory_mb"] = peak_memory_mb(resource.RUSAGE_CHILDREN)
+    state.results["peak_memory_with_workers_mb"] = memory.peak_mb
     write_json_atomic(out / "results.json", state.results)
     return state.results
 
@@ -449,7 +449,7 @@ def _fine_tune_rounds(state: RunState) -> None:
             continue
         tick = state.tick(f"refine {round_}", config.probes.fine_tune.epochs)
         model, losses = fine_tune(grounding.model, state.data.select_features(grounding.columns), feasibility,
-                                  config.train, config.probes.fine_tune, progress=tick, workdir=done / "fine_tune",
+                                  training_with_camera(config.train, grounding.spec, grounding.camera), config.probes.fine_tune, progress=tick, workdir=done / "fine_tune",
                                   resume=True, camera=grounding.camera)
         grounding = replace(grounding, model=model)
         records.append({"replays": len(state.data), "seconds": time.perf_counter() - round_started,
@@ -524,11 +524,3 @@ def _uncertainty(state: RunState, demo_set: TrajectorySet, truth) -> tuple[np.nd
     state.results["uncertainty"] = {f"{name}_{stat}": float(fn(values)) for name, values in arrays.items()
                                     for stat, fn in (("mean", np.nanmean), ("max", np.nanmax))}
     return demo_entropy, maps
-
-
-def peak_memory_mb(who: int = resource.RUSAGE_SELF) -> float:
-    """This process's peak resident memory, in MB; with ``RUSAGE_CHILDREN``, that of the
-    largest of its finished worker processes (replays, rendering, rollouts), which ran
-    beside it."""
-    peak = resource.getrusage(who).ru_maxrss
-    return peak / (1024 * 1024) if platform.system() == "Darwin" else peak / 1024

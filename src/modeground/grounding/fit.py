@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Callable, Protocol
 
@@ -81,12 +81,14 @@ def fit_grounding(spec: TaskSpec, data: TrajectorySet, config: TrainConfig, out:
     """Trains the classifier (or the k-means baseline) under ``ablation`` on ``data`` and
     saves it in ``out``; ``resume`` continues an interrupted training there. ``camera``:
     the classifier reads what it observes of the whole states, and the dynamics loss models
-    their changes (k-means and the ``states`` ablation read the selected features)."""
+    the changes of the spec's features, as it does for a state classifier (k-means and the
+    ``states`` ablation read the selected features)."""
     out = Path(out)
     if ablation in ("kmeans", "states"):
         camera = None
     full_names = data.feature_names
     spec, data, config = ablate(ablation, spec, data, config)
+    config = training_with_camera(config, spec, camera)
     if camera is None:
         data = data.select_features(spec.features)
     if ablation == "kmeans":
@@ -103,6 +105,14 @@ def fit_grounding(spec: TaskSpec, data: TrajectorySet, config: TrainConfig, out:
         write_json_atomic(out / "train.json", {"config": asdict(config), "spec": spec.to_dict(),
                                                 "ablation": ablation, "summary": summary})
     return Grounding(model, spec, data.feature_names, full_names, camera), summary
+
+
+def training_with_camera(config: TrainConfig, spec: TaskSpec, camera: Camera | None) -> TrainConfig:
+    """``config`` as an image classifier under ``spec`` trains: it is given whole states,
+    and its dynamics loss models the spec's features of them. Measured on Lift seed 0
+    (development): with every feature modelled, the reach/grasp boundary fell where the
+    arm starts moving (mode accuracy 0.443; docs/pixels.md)."""
+    return config if camera is None else replace(config, dynamics_features=tuple(spec.features))
 
 
 def load_segmenter(directory: str | Path) -> tuple[Segmenter, TaskSpec | None]:

@@ -89,6 +89,7 @@ class TrainConfig:
     committee: bool = False  # every hypothesis trained to the end and kept (no race): see grounding.uncertainty
     checkpoint_every: int = 25
     seed: int = 0
+    dynamics_features: tuple[str, ...] = ()  # the features L_dyn models (TrajectorySet.select_features); () all
 
     def __post_init__(self) -> None:
         if self.race_by not in ("labels", "loss"):
@@ -134,17 +135,18 @@ class _Batchable:
 
     @classmethod
     def of(cls, data: TrajectorySet, device: torch.device, with_deltas: bool = False, camera: Camera | None = None,
-           frames: Path | None = None) -> _Batchable:
+           frames: Path | None = None, dynamics_features: tuple[str, ...] = ()) -> _Batchable:
         """With a ``camera``, the classifier's inputs are its images of the distinct states
         and their proprioception, the images kept in the frame file ``frames`` (in memory
         where None; see :class:`_FrameTable`)."""
         deltas = positions = None
         if with_deltas:
-            raw = data.state_changes()
+            modelled = data.select_features(dynamics_features) if dynamics_features else data
+            raw = modelled.state_changes()
             scale = raw[data.mask[:, 1:]].std(0).clip(1e-6)
             deltas = torch.from_numpy((raw / scale).astype(np.float32)).to(device)
-            valid = data.states[data.mask]
-            standard = (data.states - valid.mean(0)) / valid.std(0).clip(1e-6)
+            valid = modelled.states[data.mask]
+            standard = (modelled.states - valid.mean(0)) / valid.std(0).clip(1e-6)
             positions = torch.from_numpy(standard.astype(np.float32)).to(device)
         distinct, where = distinct_rows(data.states.reshape(-1, data.states.shape[2]))
         where = where.reshape(data.states.shape[:2])
@@ -318,7 +320,8 @@ class Trainer:
             frames = self.workdir / "frames.h5"
         if frames is not None and camera is not None:
             frames.parent.mkdir(parents=True, exist_ok=True)
-        self.data = _Batchable.of(data, self.device, config.weights.dynamics > 0, camera, frames)
+        self.data = _Batchable.of(data, self.device, config.weights.dynamics > 0, camera, frames,
+                                  config.dynamics_features)
         self.data_sha256 = data.digest()
         self.feasibility = torch.as_tensor(feasibility, dtype=torch.float32, device=self.device)
         self.images = camera is not None
@@ -331,7 +334,8 @@ class Trainer:
             self.model = ModeClassifier(ClassifierConfig(
                 input_dim=data.states.shape[2], num_modes=feasibility.shape[0], hidden=config.hidden,
                 heads=config.hypotheses, feature_names=tuple(data.feature_names)), seed=config.seed).to(self.device)
-        self.dynamics = (DynamicsModel(config.hypotheses, feasibility.shape[0], data.states.shape[2],
+        modelled = self.data.deltas.shape[-1] if self.data.deltas is not None else 0
+        self.dynamics = (DynamicsModel(config.hypotheses, feasibility.shape[0], modelled,
                                        config.dynamics_sees_state).to(self.device)
                          if config.weights.dynamics > 0 else None)
         valid = data.states[data.mask]
