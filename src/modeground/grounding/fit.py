@@ -109,9 +109,9 @@ def fit_grounding(spec: TaskSpec, data: TrajectorySet, config: TrainConfig, out:
 
 def training_with_camera(config: TrainConfig, spec: TaskSpec, camera: Camera | None) -> TrainConfig:
     """``config`` as an image classifier under ``spec`` trains: it is given whole states,
-    and its dynamics loss models the spec's features of them. Measured on Lift seed 0
-    (development): with every feature modelled, the reach/grasp boundary fell where the
-    arm starts moving (mode accuracy 0.443; docs/pixels.md)."""
+    and its dynamics loss models the spec's features of them, as a state classifier's
+    does. Modelling every feature instead gave a mode accuracy of 0.443 against 0.472 on
+    Lift seed 0 (development; docs/pixels.md)."""
     return config if camera is None else replace(config, dynamics_features=tuple(spec.features))
 
 

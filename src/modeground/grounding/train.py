@@ -310,7 +310,8 @@ class Trainer:
         """With a ``camera`` the classifier is a CNN on its images of the states
         (:mod:`~modeground.grounding.vision`), kept in ``frames`` (default
         ``workdir/frames.h5``); the
-        dynamics loss, where weighted, still models the states."""
+        dynamics loss, where weighted, still models the states (``config.dynamics_features``
+        of them)."""
         self.started = time.perf_counter()
         self.seconds_before = 0.0  # spent in earlier sessions, up to the checkpoint resumed from
         self.config = config
