@@ -80,3 +80,21 @@ def test_each_view_has_its_own_encoder_and_proprioception_reaches_the_heads(tmp_
     loaded, _ = load_segmenter(tmp_path / "m")
     assert loaded.config == config and torch.equal(loaded.proprio_scale, model.proprio_scale)
     assert np.array_equal(loaded.predict(images, proprio), model.predict(images, proprio))
+
+
+def test_the_first_convolution_keeps_uint8_images_and_gives_conv2d_s_gradients(monkeypatch):
+    from torch.nn import functional as F
+
+    from modeground.grounding import vision
+
+    monkeypatch.setattr(vision, "IMAGE_CHUNK", 3)  # several chunks in a batch of 7
+    images = torch.from_numpy(np.random.default_rng(0).integers(0, 256, (7, 8, 8, 6), dtype=np.uint8))
+    weight = torch.randn(4, 3, 4, 4, requires_grad=True)
+    bias = torch.randn(4, requires_grad=True)
+    out = vision._ImageConvolution.apply(images, weight, bias, 4, 2)
+    expected = F.conv2d(images.permute(0, 3, 1, 2).float(), weight, bias, stride=4, groups=2)
+    assert torch.allclose(out, expected, atol=1e-3)
+    grad = torch.randn_like(out)
+    mine = torch.autograd.grad(out, (weight, bias), grad)
+    theirs = torch.autograd.grad(expected, (weight, bias), grad)
+    assert all(torch.allclose(a, b, rtol=1e-4, atol=1e-2) for a, b in zip(mine, theirs))

@@ -78,6 +78,38 @@ def spatial_softmax(maps: torch.Tensor, temperature: float = 0.05) -> torch.Tens
     return torch.cat([(weights.sum(3) * rows).sum(2), (weights.sum(2) * cols).sum(2)], dim=1)
 
 
+IMAGE_CHUNK = 1024  # images made float at once by the first convolution: 170 MB of 84 x 84 x 6
+
+
+class _ImageConvolution(torch.autograd.Function):
+    """The first convolution of uint8 images ``(B, H, W, C)``, as ``F.conv2d`` of their
+    float copy but without keeping that copy for the backward pass: the images are kept
+    as they came (a quarter of the memory) and made float again, ``IMAGE_CHUNK`` at a
+    time, for the weights' gradient. On Can's batches of 10,000 distinct 84 x 84 x 6
+    images the float copy alone is 1.7 GB."""
+
+    @staticmethod
+    def forward(ctx, images, weight, bias, stride: int, groups: int):
+        ctx.save_for_backward(images, weight)
+        ctx.stride, ctx.groups = stride, groups
+        return torch.cat([F.conv2d(_as_float(part), weight, bias, stride=stride, groups=groups)
+                          for part in images.split(IMAGE_CHUNK)])
+
+    @staticmethod
+    def backward(ctx, grad):
+        images, weight = ctx.saved_tensors
+        grad_weight = torch.zeros_like(weight)
+        for part, part_grad in zip(images.split(IMAGE_CHUNK), grad.split(IMAGE_CHUNK)):
+            grad_weight += torch.nn.grad.conv2d_weight(_as_float(part), weight.shape, part_grad, stride=ctx.stride,
+                                                       groups=ctx.groups)
+        return None, grad_weight, grad.sum((0, 2, 3)), None, None
+
+
+def _as_float(images: torch.Tensor) -> torch.Tensor:
+    """``(B, H, W, C) uint8`` -> ``(B, C, H, W) float32``."""
+    return images.permute(0, 3, 1, 2).float()
+
+
 class ImageModeClassifier(nn.Module):
     def __init__(self, config: ImageClassifierConfig, seed: int = 0):
         super().__init__()
@@ -128,7 +160,7 @@ class ImageModeClassifier(nn.Module):
         first = self.encoder[0]
         weight, groups = first.weight / self.input_scale, self.config.views
         offset = F.conv2d(self.input_mean.permute(2, 0, 1)[None], weight, stride=first.stride, groups=groups)
-        x = F.conv2d(images.permute(0, 3, 1, 2).float(), weight, first.bias, stride=first.stride, groups=groups)
+        x = _ImageConvolution.apply(images, weight, first.bias, first.stride[0], groups)
         return spatial_softmax(self.encoder[1:](x - offset))
 
     def forward(self, images: torch.Tensor, proprio: torch.Tensor | None = None) -> torch.Tensor:
