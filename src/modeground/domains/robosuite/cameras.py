@@ -42,7 +42,7 @@ VIEWS = ("agentview", "robot0_eye_in_hand")
 MASK_VIEW = "robot0_eye_in_hand"
 PROPRIO = ("robot0_eef_pos", "robot0_eef_quat", "gripper_state")
 RENDER_PART = 256  # states a worker renders per task: a few seconds, so that the pool's workers stay balanced
-CACHE_BYTES = 512 << 20  # rendered images kept: the demonstrations' (92 MB on Can), which evaluation renders thrice
+CACHE_BYTES = 128 << 20  # rendered images kept: the demonstrations' (92 MB on Can), which evaluation renders thrice
 
 _renderer: tuple[tuple, SceneRenderer] | None = None  # this process's renderer, by its context
 
