@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import time
 from collections import OrderedDict
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -108,12 +108,13 @@ def render_part(context: tuple, states: np.ndarray) -> np.ndarray:
 
 class SceneCamera:
     """``render(features: (..., D)) -> (..., size, size, C) uint8`` of the registered rows
-    (``feature_names`` their layout); ``model_xml()`` gives the MJCF the states belong to.
+    (``feature_names`` their layout); ``model_xml()`` gives the MJCF the states belong to
+    (None: the task's model as a fresh simulator builds it).
     The last ``CACHE_BYTES`` of images rendered are kept; ``seconds`` and ``rendered``
     count the rendering done."""
 
     def __init__(self, task: ManipulationTask, feature_names: Sequence[str], observations: str = "image",
-                 size: int = 84, workers: int = 2, model_xml=None):
+                 size: int = 84, workers: int = 2, model_xml: Callable[[], str | None] = lambda: None):
         if observations not in OBSERVATIONS[1:]:
             raise InputError(f"option '--observations' is {observations!r}; a camera sees one of "
                              f"{', '.join(OBSERVATIONS[1:])}")
