@@ -6,6 +6,7 @@
     python benchmarks/manipulation.py throughput --task lift --replays 40
     python benchmarks/manipulation.py show --out bench/robosuite.json   # the README's Table 2
     python benchmarks/manipulation.py step --run bench/robosuite_square_0
+    python benchmarks/manipulation.py image-step --run bench/robosuite_can_image_0
     python benchmarks/manipulation.py retrain --run bench/robosuite_square_0 --out bench/retrain/square_0_d5 \
         --set weights.dynamics=5.0 [--extra more_replays.hdf5] [--seed S]
 
@@ -17,7 +18,8 @@ the same replays. ``throughput`` compares, in one process, the step rate of
 one simulator with that of the worker pool. ``step`` times, in one process, the forward
 and backward pass of one race batch's losses (all hypotheses; the outcome loss, the prior
 and the optimizer step left out) on a run directory's demos and replays, with and without
-the dynamics loss: psi's share of training. ``retrain`` trains GLiDE alone on a run
+the dynamics loss: psi's share of training. ``image-step`` times one CNN training step
+on an image or mask run's frame file, with this process's peak memory. ``retrain`` trains GLiDE alone on a run
 directory's demos, replays and, where the run made them, push releases (plus ``--extra``
 files in the same layout) with ``--set`` changes to the run's training settings (those
 of its push releases), and appends its accuracy and
@@ -173,6 +175,39 @@ def step(args) -> None:
           f"{1000 * with_psi:.0f} ms with it ({with_psi / without:.2f}x)")
 
 
+def image_step(args) -> None:
+    """One CNN training step (the race's losses on the first 50 trajectories, backward
+    included) on an image or mask run's demos, replays and frame file: its time and this
+    process's peak memory after set-up and after the steps."""
+    import resource
+
+    import torch
+
+    from modeground.domains.robosuite.domain import RobosuiteDomain, RobosuiteSettings
+    from modeground.grounding.fit import training_with_camera
+    from modeground.grounding.train import Trainer
+    from modeground.spec import TaskSpec
+
+    settings = json.loads((args.run / "config.json").read_text())["domain_settings"]
+    domain = RobosuiteDomain(RobosuiteSettings(task=settings["task"], observations=settings["observations"]))
+    data = domain.trajectories(domain.load_records(args.run / "demos.hdf5") +
+                               domain.load_records(args.run / "replays.hdf5"))
+    spec = TaskSpec.load(args.run / "spec.json")
+    camera = domain.camera()
+    config = training_with_camera(domain.run_config(settings["task"], observations=settings["observations"]).train,
+                                  spec, camera)
+    trainer = Trainer(data, spec.feasibility_matrix(), config, camera=camera, frames=args.run / "model" / "frames.h5")
+    peak = lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # noqa: E731
+    set_up, times = peak(), []
+    for _ in range(args.repeats):
+        started = time.perf_counter()
+        trainer.optimizer.zero_grad()
+        trainer._losses(config.weights, torch.arange(50))["total"].sum().backward()
+        times.append(time.perf_counter() - started)
+    print(json.dumps({"run": str(args.run), "set_up_peak_mb": round(set_up), "peak_mb": round(peak()),
+                      "step_seconds": [round(t, 2) for t in times]}))
+
+
 def retrain(args) -> None:
     import numpy as np
 
@@ -246,6 +281,9 @@ def main() -> None:
     r = sub.add_parser("step")
     r.add_argument("--run", type=Path, required=True)
     r.add_argument("--repeats", type=int, default=5)
+    i = sub.add_parser("image-step")
+    i.add_argument("--run", type=Path, required=True)
+    i.add_argument("--repeats", type=int, default=3)
     g = sub.add_parser("retrain")
     g.add_argument("--run", type=Path, required=True)
     g.add_argument("--out", type=Path, required=True, help="the model's folder (resumable)")
@@ -255,7 +293,7 @@ def main() -> None:
     g.add_argument("--log", type=Path, default=Path("bench/retrain.json"))
     args = parser.parse_args()
     {"table": table, "show": show, "pixels": pixels, "throughput": throughput, "step": step,
-     "retrain": retrain}[args.command](args)
+     "image-step": image_step, "retrain": retrain}[args.command](args)
 
 
 if __name__ == "__main__":
