@@ -28,12 +28,12 @@ from modeground.domains.robosuite.tasks import ManipulationTask, get_task
 from modeground.errors import InputError
 from modeground.grounding.losses import LossWeights
 from modeground.grounding.train import TrainConfig
+from modeground.grounding.vision import ImageClassifierConfig
 from modeground.spec import TaskSpec
 
 UNCERTAIN_POOL = 10  # uniform candidates drawn per replay that active sampling keeps
 ABLATIONS = ("no_outcome_loss", "no_dynamics", "no_dynamics_state", "no_prediction_losses", "no_feature_selection",
              "kmeans")  # Table 2, and the beyond-the-paper terms
-CNN_PATCH = 4  # ImageClassifierConfig's default patch, which the image size must be a multiple of
 
 
 def manipulation_train_config(push_releases: int = 0) -> TrainConfig:
@@ -94,9 +94,10 @@ class RobosuiteSettings:
         if self.observations not in OBSERVATIONS:
             raise InputError(f"option '--observations' is {self.observations!r}; expected one of "
                              f"{', '.join(OBSERVATIONS)}")
-        if self.image_size < 4 * CNN_PATCH or self.image_size % CNN_PATCH:
-            raise InputError(f"option '--image-size' is {self.image_size}; expected a multiple of {CNN_PATCH}, "
-                             f"at least {4 * CNN_PATCH}")
+        patch = ImageClassifierConfig.patch
+        if self.image_size < 4 * patch or self.image_size % patch:
+            raise InputError(f"option '--image-size' is {self.image_size}; expected a multiple of {patch}, at least "
+                             f"{4 * patch} (the CNN's first layer takes {patch} x {patch} patches)")
         if self.policies and self.observations != "state":
             raise InputError("option '--policies' needs '--observations state': the policies' mode monitor reads "
                              "a state classifier at run time")
