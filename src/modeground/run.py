@@ -448,8 +448,9 @@ def _fine_tune_rounds(state: RunState) -> None:
             records.append(read_json(done / "round.json"))
             continue
         tick = state.tick(f"refine {round_}", config.probes.fine_tune.epochs)
+        training = training_with_camera(config.train, grounding.spec, grounding.camera)
         model, losses = fine_tune(grounding.model, state.data.select_features(grounding.columns), feasibility,
-                                  training_with_camera(config.train, grounding.spec, grounding.camera), config.probes.fine_tune, progress=tick, workdir=done / "fine_tune",
+                                  training, config.probes.fine_tune, progress=tick, workdir=done / "fine_tune",
                                   resume=True, camera=grounding.camera)
         grounding = replace(grounding, model=model)
         records.append({"replays": len(state.data), "seconds": time.perf_counter() - round_started,

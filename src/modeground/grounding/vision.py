@@ -34,6 +34,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from modeground.errors import InputError
 from modeground.grounding.model import read_checkpoint, save_checkpoint
 from modeground.nn import batched_forward, batched_layers
 
@@ -57,6 +58,14 @@ class ImageClassifierConfig:
     def __post_init__(self) -> None:
         if self.image_shape[2] % self.views:
             raise ValueError(f"{self.image_shape[2]} image channels do not split into {self.views} views")
+
+
+def check_image_size(size: int) -> None:
+    """Refuses an image side (``--image-size``) the CNN's patch embedding cannot take."""
+    patch = ImageClassifierConfig.patch
+    if size < 4 * patch or size % patch:
+        raise InputError(f"option '--image-size' is {size}; expected a multiple of {patch}, at least {4 * patch} "
+                         f"(the CNN's first layer takes {patch} x {patch} patches)")
 
 
 def spatial_softmax(maps: torch.Tensor, temperature: float = 0.05) -> torch.Tensor:

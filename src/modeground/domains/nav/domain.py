@@ -24,7 +24,7 @@ from modeground.domains.nav.render import TopDownCamera
 from modeground.domains.nav.task import PolygonTask
 from modeground.errors import InputError
 from modeground.grounding.train import TrainConfig, with_failure_loss
-from modeground.grounding.vision import ImageClassifierConfig
+from modeground.grounding.vision import check_image_size
 from modeground.metrics import mode_overlap
 from modeground.spec import TaskSpec
 
@@ -64,10 +64,7 @@ class NavSettings:
         if self.observations not in OBSERVATIONS:
             raise InputError(f"option '--observations' is {self.observations!r}; expected one of "
                              f"{', '.join(OBSERVATIONS)}")
-        patch = ImageClassifierConfig.patch
-        if self.image_size < 4 * patch or self.image_size % patch:
-            raise InputError(f"option '--image-size' is {self.image_size}; expected a multiple of {patch}, at least "
-                             f"{4 * patch} (the CNN's first layer takes {patch} x {patch} patches)")
+        check_image_size(self.image_size)
         if self.policies and self.observations == "image":
             raise InputError("option '--policies' needs '--observations state': the 2D policies read the state "
                              "classifier")

@@ -47,6 +47,11 @@ CACHE_BYTES = 128 << 20  # rendered images kept: the demonstrations' (92 MB on C
 _renderer: tuple[tuple, SceneRenderer] | None = None  # this process's renderer, by its context
 
 
+def observation_shape(observations: str, size: int) -> tuple[int, int, int]:
+    """``(H, W, C)`` of one step's ``image`` (the views' RGB stacked) or ``mask``."""
+    return size, size, 1 if observations == "mask" else 3 * len(VIEWS)
+
+
 class SceneRenderer:
     """A simulator with an offscreen renderer: flattened MuJoCo states -> images or masks,
     of the model ``model_xml`` (default: the task's, as a fresh simulator builds it)."""
@@ -94,7 +99,7 @@ class SceneRenderer:
             else:
                 out.append(np.concatenate([mjsim.render(width=size, height=size, camera_name=view)[::-1]
                                            for view in VIEWS], axis=-1))
-        return np.stack(out) if out else np.zeros((0, size, size, 1 if self.observations == "mask" else 6), np.uint8)
+        return np.stack(out) if out else np.zeros((0, *observation_shape(self.observations, size)), np.uint8)
 
 
 def render_part(context: tuple, states: np.ndarray) -> np.ndarray:
@@ -121,7 +126,7 @@ class SceneCamera:
         self.task, self.observations, self.size, self.workers = task, observations, size, workers
         self.model_xml = model_xml
         self.views = 1 if observations == "mask" else len(VIEWS)
-        self.shape = (size, size, 1 if observations == "mask" else 3 * len(VIEWS))
+        self.shape = observation_shape(observations, size)
         names = list(feature_names)
         self.proprio_columns = [i for i, name in enumerate(names) if name.split("[")[0] in PROPRIO]
         self.proprio_width = len(self.proprio_columns)

@@ -28,7 +28,7 @@ from modeground.domains.robosuite.tasks import ManipulationTask, get_task
 from modeground.errors import InputError
 from modeground.grounding.losses import LossWeights
 from modeground.grounding.train import TrainConfig
-from modeground.grounding.vision import ImageClassifierConfig
+from modeground.grounding.vision import check_image_size
 from modeground.spec import TaskSpec
 
 UNCERTAIN_POOL = 10  # uniform candidates drawn per replay that active sampling keeps
@@ -94,10 +94,7 @@ class RobosuiteSettings:
         if self.observations not in OBSERVATIONS:
             raise InputError(f"option '--observations' is {self.observations!r}; expected one of "
                              f"{', '.join(OBSERVATIONS)}")
-        patch = ImageClassifierConfig.patch
-        if self.image_size < 4 * patch or self.image_size % patch:
-            raise InputError(f"option '--image-size' is {self.image_size}; expected a multiple of {patch}, at least "
-                             f"{4 * patch} (the CNN's first layer takes {patch} x {patch} patches)")
+        check_image_size(self.image_size)
         if self.policies and self.observations != "state":
             raise InputError("option '--policies' needs '--observations state': the policies' mode monitor reads "
                              "a state classifier at run time")
