@@ -35,6 +35,7 @@ from modeground.cli_support import (
     user_errors,
 )
 from modeground.config import RunConfig
+from modeground.domains.metaworld import commands as metaworld_commands
 from modeground.domains.nav import commands as nav_commands
 from modeground.domains.robosuite import commands as robosuite_commands
 from modeground.errors import InputError
@@ -49,6 +50,7 @@ rollout_app = typer.Typer(help="Run a trained policy for N episodes: its success
 app.add_typer(rollout_app, name="rollout")
 nav_commands.register(app, run_app, rollout_app)
 robosuite_commands.register(run_app, rollout_app)
+metaworld_commands.register(run_app)
 
 
 @app.command()

@@ -1,4 +1,4 @@
-"""The domains modeground knows by name: the two it ships, and any you register.
+"""The domains modeground knows by name: the three it ships, and any you register.
 
 A domain is a :class:`modeground.domain.Domain` subclass in a folder (or module) of its
 own. Registering it is one line: ``register("mine", MyDomain)`` in Python, after which
@@ -22,6 +22,7 @@ from modeground.errors import InputError
 _FACTORIES: dict[str, Callable | str] = {
     "nav": "modeground.domains.nav.domain:NavDomain",
     "robosuite": "modeground.domains.robosuite.domain:RobosuiteDomain",
+    "metaworld": "modeground.domains.metaworld.domain:MetaWorldDomain",
 }
 
 

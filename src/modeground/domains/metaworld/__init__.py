@@ -1,0 +1,7 @@
+"""Meta-World tasks (the ``[metaworld]`` extra), demonstrated by Meta-World's own expert policies.
+
+``tasks`` and ``modes`` are plain Python and import without Meta-World; ``sim`` (one
+environment behind the names modeground uses) imports ``metaworld`` when first used.
+Replays follow a demonstration's hand path with the perturbations of the robosuite
+domain (:mod:`modeground.domains.robosuite.replay`: detours, impulses, gripper toggles).
+"""

@@ -1,0 +1,78 @@
+"""``modeground run metaworld`` (registered on the ``modeground`` command by :func:`register`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from modeground.cli_support import (
+    ABLATIONS_HELP,
+    BACKEND_OPTION,
+    BASE_URL_OPTION,
+    BUDGET_OPTION,
+    EPOCHS_OPTION,
+    HYPOTHESES_OPTION,
+    MODEL_OPTION,
+    RESTARTS_OPTION,
+    RUN_OUT_OPTION,
+    SAMPLING_OPTION,
+    SAMPLING_ROUNDS_OPTION,
+    SPEC_OPTION,
+    UNCERTAINTY_OPTION,
+    finish_run_config,
+    print_run,
+    run_with_progress,
+    user_errors,
+)
+from modeground.domains.metaworld.domain import MetaWorldDomain
+from modeground.domains.metaworld.tasks import TASKS
+
+METAWORLD_RUN = MetaWorldDomain.run_config()  # the defaults the options show
+
+
+def register(run_app: typer.Typer) -> None:
+    run_app.command("metaworld")(run_metaworld)
+
+
+def run_metaworld(task: str = typer.Option(..., help=", ".join(TASKS)), seed: int = typer.Option(0),
+                  demos: Optional[int] = typer.Option(None, min=1, help="expert demonstrations (default "
+                                                      f"{METAWORLD_RUN.demos})"),
+                  demos_file: Optional[Path] = typer.Option(None, help="successful demonstrations to use instead "
+                                                            "of recording them (a run's demos.hdf5)"),
+                  replays: Optional[int] = typer.Option(None, min=1, help="perturbed replays, labelled by "
+                                                        f"Meta-World's success (default {METAWORLD_RUN.replays.count})"),
+                  workers: Optional[int] = typer.Option(None, min=1, help="simulator processes for the replays "
+                                                        f"(default {METAWORLD_RUN.workers})"),
+                  ablations: Optional[str] = typer.Option(None, help=ABLATIONS_HELP + " (default all)"),
+                  epochs: Optional[int] = EPOCHS_OPTION, hypotheses: Optional[int] = HYPOTHESES_OPTION,
+                  restarts: Optional[int] = RESTARTS_OPTION,
+                  budget: Optional[int] = BUDGET_OPTION, sampling: str = SAMPLING_OPTION,
+                  sampling_rounds: int = SAMPLING_ROUNDS_OPTION, uncertainty: str = UNCERTAINTY_OPTION,
+                  spec: Optional[Path] = SPEC_OPTION,
+                  backend: str = BACKEND_OPTION,
+                  model: Optional[str] = MODEL_OPTION,
+                  base_url: Optional[str] = BASE_URL_OPTION,
+                  out: Path = RUN_OUT_OPTION) -> None:
+    """Meta-World grounding: demonstrations by Meta-World's expert policies, perturbed replays
+    labelled by its success flag, the manipulation training, ablations, mode accuracy against
+    the simulator's modes, plots. Needs the 'metaworld' extra."""
+    from dataclasses import replace
+
+    from modeground.domains.metaworld.domain import MetaWorldSettings
+    from modeground.errors import InputError
+
+    with user_errors():
+        if budget is not None and replays:
+            raise InputError("give either '--budget' or '--replays'")
+        domain = MetaWorldDomain(MetaWorldSettings(task=task))
+        config = MetaWorldDomain.run_config(seed)
+        config = replace(config, replays=replace(config.replays, count=replays or config.replays.count))
+        config = finish_run_config(config, domain, seed, ablations=ablations, epochs=epochs, hypotheses=hypotheses,
+                                    restarts=restarts, backend=backend, model=model, base_url=base_url,
+                                    demos_file=demos_file, spec=spec, workers=workers, demos=demos,
+                                    budget=budget, sampling=sampling, sampling_rounds=sampling_rounds,
+                                    uncertainty=uncertainty)
+        results = run_with_progress(domain, config, out)
+    print_run(results, out, ("mode_accuracy", "replay_success_fraction"), "mode_accuracy", "_accuracy")

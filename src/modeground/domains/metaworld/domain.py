@@ -1,0 +1,181 @@
+"""Meta-World tasks as a :class:`~modeground.domain.Domain` (needs the ``[metaworld]`` extra
+when it records or replays).
+
+Records are :class:`~.episode.Episode` lists, kept in HDF5 (:func:`.episode.save_episodes`);
+a draw is ``(demonstration index, Perturbation)``, as in the robosuite domain, and a
+replay follows the demonstration's hand path with it in this process's environment
+(:func:`.rollouts.replay`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from modeground.config import RunConfig
+from modeground.domain import Domain, Feature, GroundTruth
+from modeground.domains.metaworld.episode import Episode, load_episodes, save_episodes
+from modeground.domains.metaworld.tasks import MetaWorldTask, get_task
+from modeground.domains.robosuite.dataset import to_trajectory_set
+from modeground.domains.robosuite.domain import ABLATIONS, UNCERTAIN_POOL, manipulation_train_config
+from modeground.domains.robosuite.probes import pick_uncertain
+from modeground.domains.robosuite.replay import KINDS, ReplayConfig, plan_replays
+from modeground.errors import InputError
+from modeground.grounding.train import TrainConfig
+from modeground.spec import TaskSpec
+
+TABLE_Z = 0.0  # the table's top in Meta-World's world frame: detour points stay 2 cm above it
+
+
+def describe(name: str) -> str:
+    """What a feature is, in a few words (listed in the LLM prompt)."""
+    if name == "robot0_eef_pos":
+        return "the hand's position, world frame (m)"
+    if name == "gripper_state":
+        return "the fingers' opening, 0 (closed) to 1 (open)"
+    thing = name.split("_", 1)[0]
+    if name.endswith("_to_robot0_eef_pos"):
+        return f"the {thing}'s position minus the hand's, world axes (m)"
+    return f"the {thing}'s position, world frame (m)"
+
+
+@dataclass(frozen=True)
+class MetaWorldSettings:
+    """``task``: a Meta-World task name (:data:`.tasks.TASKS`); ``replay``: how replays are
+    perturbed and when they end (the robosuite domain's mixture and distances)."""
+
+    task: str = "pick-place-v3"
+    replay: ReplayConfig = field(default_factory=ReplayConfig)
+
+    def __post_init__(self) -> None:
+        get_task(self.task)
+
+
+class MetaWorldDomain(Domain):
+    name = "metaworld"
+    perturbations = KINDS
+    record_suffix = ".hdf5"
+    ablations = ABLATIONS
+
+    def __init__(self, settings: MetaWorldSettings = MetaWorldSettings()):
+        self.config = settings
+        self.task: MetaWorldTask = get_task(settings.task)
+        self.description = self.task.description
+        self.features = tuple(Feature(name, describe(name), width) for name, width in self.task.features)
+        self._sim = None
+        self._paths = None
+
+    def __getstate__(self) -> dict:  # a worker process makes its own environment
+        return {**self.__dict__, "_sim": None, "_paths": None}
+
+    @property
+    def sim(self):
+        if self._sim is None:
+            from modeground.domains.metaworld.sim import MetaWorldSim
+
+            self._sim = MetaWorldSim(self.task)
+        return self._sim
+
+    @staticmethod
+    def run_config(seed: int = 0) -> RunConfig:
+        """``run metaworld``'s defaults: robosuite's (10 demonstrations, 200 replays in 2
+        workers, every ablation, the manipulation training of :meth:`train_config`)."""
+        return RunConfig(seed=seed, demos=10, replays=replace(RunConfig().replays, count=200), workers=2,
+                         train=replace(manipulation_train_config(0), seed=seed), ablations=ABLATIONS)
+
+    def settings(self) -> dict:
+        return asdict(self.config)
+
+    def train_config(self) -> TrainConfig:
+        """The robosuite domain's manipulation training without push releases, unchanged."""
+        return manipulation_train_config(0)
+
+    # --- demonstrations -----------------------------------------------------------------
+
+    def demonstrations(self, count: int, seed: int, max_tries: int = 3) -> list[Episode]:
+        """``count`` successful expert demonstrations, from attempts 0, 1, ... (the placement
+        and noise of attempt ``a`` come from ``seed * 100_000 + a``)."""
+        from modeground.domains.metaworld.rollouts import expert_demo
+
+        demos, attempt = [], 0
+        while len(demos) < count:
+            if attempt >= max_tries * count:
+                raise InputError(f"Meta-World's {self.task.name} expert succeeded {len(demos)} times "
+                                 f"in {attempt} attempts")
+            episode = expert_demo(self.sim, seed * 100_000 + attempt)
+            episode.attrs["attempt"] = attempt
+            attempt += 1
+            if episode.success:
+                demos.append(episode)
+        return demos
+
+    def load_demonstrations(self, path: Path) -> list[Episode]:
+        """A file of episodes as this domain saves them (a run's ``demos.hdf5``)."""
+        demos = self.load_records(path)
+        failed = [i for i, d in enumerate(demos) if not d.success]
+        if failed:
+            raise InputError(f"data/demo_{failed[0]} is marked failed; demonstrations must all succeed", str(path))
+        return demos
+
+    # --- replays ------------------------------------------------------------------------
+
+    def paths(self, demos: list[Episode]):
+        """The demonstrations' hand paths (kept for the last demonstrations asked)."""
+        from modeground.domains.metaworld.rollouts import path_of
+
+        if self._paths is None or self._paths[0] is not demos:  # held, so no other list can take its id
+            self._paths = (demos, [path_of(self.task, d) for d in demos])
+        return self._paths[1]
+
+    def draw_replays(self, demos, count: int, rng: np.random.Generator) -> list:
+        return plan_replays(self.paths(demos), count, TABLE_Z, self.config.replay, rng)
+
+    def uncertain_replays(self, uncertainty, spec: TaskSpec, demos):
+        """Uniform replays drawn ``UNCERTAIN_POOL`` times over, of which those acting where
+        the grounding is least sure of the demonstrations' modes are kept (as robosuite's)."""
+        found = self.trajectories(demos)
+        per_step = uncertainty(found.states)
+        per_demo = [per_step[i, :length] for i, length in enumerate(found.lengths)]
+        paths, config = self.paths(demos), self.config.replay
+        return lambda count, rng: pick_uncertain(plan_replays(paths, count * UNCERTAIN_POOL, TABLE_Z, config, rng),
+                                                 per_demo, count, rng)
+
+    def replay(self, demos, draws) -> list[Episode]:
+        from modeground.domains.metaworld.rollouts import replay
+
+        paths = self.paths(demos)
+        return [replay(self.sim, paths[d], p, self.config.replay) for d, p in draws]
+
+    def trajectories(self, records: list[Episode]):
+        """Padded by each last row; a gripper release's onset recorded for the outcome loss."""
+        return to_trajectory_set(self.task, records)
+
+    def save_records(self, records: list[Episode], path: Path) -> None:
+        save_episodes(path, self.task.name, records)
+
+    def load_records(self, path: Path) -> list[Episode]:
+        return load_episodes(path, self.task.name, len(self.feature_names))
+
+    # --- evaluation ---------------------------------------------------------------------
+
+    def ground_truth(self) -> MetaWorldGroundTruth:
+        return MetaWorldGroundTruth(self.task.num_modes)
+
+    def extra_results(self, run) -> dict:
+        attempts = [d.attrs.get("attempt") for d in run.demos]  # none in demonstrations read from a file
+        return {"task": self.task.name, "demo_attempts": None if None in attempts else max(attempts) + 1}
+
+
+class MetaWorldGroundTruth(GroundTruth):
+    """The rules of :mod:`.modes`, from the events each episode recorded in the simulator."""
+
+    def __init__(self, num_modes: int):
+        self.num_modes = num_modes
+
+    def modes(self, records: list[Episode]) -> np.ndarray:
+        modes = np.full((len(records), max(len(e) for e in records)), -1, dtype=np.int64)
+        for i, episode in enumerate(records):
+            modes[i, :len(episode)] = episode.true_modes()
+        return modes
