@@ -145,9 +145,9 @@ def step(args) -> None:
     import torch
 
     from modeground.domains.robosuite.dataset import load_episodes, to_trajectory_set
-    from modeground.domains.robosuite.domain import manipulation_train_config
     from modeground.domains.robosuite.tasks import get_task
     from modeground.grounding.train import Trainer
+    from modeground.manipulation.grounding import manipulation_train_config
     from modeground.spec import TaskSpec
 
     task = get_task(json.loads((args.run / "config.json").read_text())["domain_settings"]["task"])
@@ -214,8 +214,8 @@ def retrain(args) -> None:
     from modeground.domains.robosuite.dataset import load_episodes, to_trajectory_set, true_modes
     from modeground.domains.robosuite.sim import ManipulationSim
     from modeground.domains.robosuite.tasks import get_task
-    from modeground.domains.robosuite.domain import manipulation_train_config
     from modeground.grounding.fit import fit_grounding
+    from modeground.manipulation.grounding import manipulation_train_config
     from modeground.metrics import mode_accuracy
     from modeground.spec import TaskSpec
 

@@ -29,7 +29,8 @@ def test_generic_modules_import_no_domain():
 
 
 def test_no_domain_imports_another():
-    for domain in ("nav", "robosuite"):
-        others = [f"modeground.domains.{d}" for d in ("nav", "robosuite") if d != domain]
+    shipped = ("nav", "robosuite", "metaworld")
+    for domain in shipped:
+        others = [f"modeground.domains.{d}" for d in shipped if d != domain]
         for path in (PACKAGE / "domains" / domain).rglob("*.py"):
             assert not [m for m in imports(path) if m.startswith(tuple(others))], path

@@ -12,10 +12,11 @@ import modeground.run as run_module
 from modeground.config import RunConfig
 from modeground.domains.robosuite.domain import ABLATIONS, RobosuiteDomain, RobosuiteSettings
 from modeground.domains.robosuite.probes import ProbeConfig, plan_release_probes
-from modeground.domains.robosuite.replay import Path, ReplayConfig, release_onset
+from modeground.domains.robosuite.replay import path_of
 from modeground.errors import InputError
 from modeground.execute import Executor, replay_to_file
 from modeground.grounding.fit import Grounding
+from modeground.manipulation.paths import ReplayConfig, perturbation_span, release_onset
 from modeground.run import RunState, StageLog, check_run_folder, plan, run_settings, stream
 
 # Lift's success check holds while the cube is held up, so a replay that ends at success ends
@@ -60,7 +61,7 @@ def test_a_probe_round_replays_releases_at_the_classifier_boundaries(lift, tmp_p
     state = _state(domain, demos, tmp_path, config)
     run_module._retrain_rounds(state)
     probes = domain.load_records(tmp_path / "probes" / "round_1.hdf5")
-    planned = plan_release_probes([Path.of(sim.task, d) for d in demos], truth, domain.config.probes,
+    planned = plan_release_probes([path_of(sim.task, d) for d in demos], truth, domain.config.probes,
                                   RUN_TO_THE_END.gripper_steps, seed=stream(0, "probes", 1))
     assert trained_on == [2] and len(probes) == len(planned) >= 4  # the lift, at least, begins while held
     for (demo, probe), episode in zip(planned, probes):  # the round replays its plan, in order
@@ -99,7 +100,6 @@ def test_push_release_stage_replays_releases_at_the_end_of_the_hold(lift, tmp_pa
 
 @pytest.mark.robosuite
 def test_replays_aimed_by_uncertainty_act_where_the_demonstrations_are_unsure(lift):
-    from modeground.domains.robosuite.probes import perturbation_span
 
     sim, demos = lift
     domain = _with_sim(lift, RobosuiteSettings())

@@ -5,14 +5,16 @@ from __future__ import annotations
 import numpy as np
 
 from modeground.domains.robosuite.episode import Episode
-from modeground.domains.robosuite.probes import (
-    ProbeConfig,
+from modeground.domains.robosuite.probes import ProbeConfig, plan_push_releases, plan_release_probes
+from modeground.manipulation.paths import (
+    Path,
+    Perturbation,
+    ReplayConfig,
     perturbation_span,
     pick_uncertain,
-    plan_push_releases,
-    plan_release_probes,
+    plan_replays,
+    release_onset,
 )
-from modeground.domains.robosuite.replay import Path, Perturbation, ReplayConfig, plan_replays, release_onset
 
 
 def _toggled(gripper: list[float], **perturbation) -> Episode:

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from modeground.domains.robosuite.replay import Path, Perturbation, ReplayConfig, release_onset, replay
+from modeground.domains.robosuite.replay import path_of, replay
 from modeground.domains.robosuite.tasks import TASKS
+from modeground.manipulation.paths import Perturbation, ReplayConfig, release_onset
 
 robosuite = pytest.importorskip("robosuite", reason="the [robosuite] extra is not installed")
 pytestmark = pytest.mark.robosuite
@@ -63,7 +64,7 @@ def test_demo_moves_on_once_the_arm_stops_closing_in():
 
 def test_perturbations_change_the_outcome_as_expected(lift):
     sim, demos = lift
-    path = Path.of(TASKS["lift"], demos[0])
+    path = path_of(TASKS["lift"], demos[0])
     config = ReplayConfig()
     modes = demos[0].true_modes(TASKS["lift"], sim.scene)
     holding = int(np.flatnonzero(modes == 2)[0])  # the cube is up and held
@@ -91,7 +92,7 @@ def test_perturbations_change_the_outcome_as_expected(lift):
 
 def test_a_replay_ends_once_the_task_has_been_done_for_the_hold(lift):
     sim, demos = lift
-    path = Path.of(TASKS["lift"], demos[0])
+    path = path_of(TASKS["lift"], demos[0])
     held = replay(sim, path, Perturbation(), ReplayConfig(success_hold=10))
     assert held.success and sim.success()
     full = replay(sim, path, Perturbation(), ReplayConfig(success_hold=None))
@@ -109,7 +110,7 @@ def test_a_replay_ends_once_the_task_has_been_done_for_the_hold(lift):
 
 def test_replays_are_reproducible_whatever_ran_before(lift):
     sim, demos = lift
-    path = Path.of(TASKS["lift"], demos[1])
+    path = path_of(TASKS["lift"], demos[1])
     detour = Perturbation("detour", start=8, end=20, point=tuple(path.pos[8] + [0.1, 0.0, 0.0]))
     first = replay(sim, path, detour, ReplayConfig())
     scripted_demo(sim, 7)

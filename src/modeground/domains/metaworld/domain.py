@@ -2,7 +2,7 @@
 when it records or replays).
 
 Records are :class:`~.episode.Episode` lists, kept in HDF5 (:func:`.episode.save_episodes`);
-a draw is ``(demonstration index, Perturbation)``, as in the robosuite domain, and a
+a draw is ``(demonstration index, Perturbation)`` (:mod:`modeground.manipulation.paths`), and a
 replay follows the demonstration's hand path with it in this process's environment
 (:func:`.rollouts.replay`).
 """
@@ -18,12 +18,10 @@ from modeground.config import RunConfig
 from modeground.domain import Domain, Feature, GroundTruth
 from modeground.domains.metaworld.episode import Episode, load_episodes, save_episodes
 from modeground.domains.metaworld.tasks import MetaWorldTask, get_task
-from modeground.domains.robosuite.dataset import to_trajectory_set
-from modeground.domains.robosuite.domain import ABLATIONS, UNCERTAIN_POOL, manipulation_train_config
-from modeground.domains.robosuite.probes import pick_uncertain
-from modeground.domains.robosuite.replay import KINDS, ReplayConfig, plan_replays
 from modeground.errors import InputError
 from modeground.grounding.train import TrainConfig
+from modeground.manipulation.grounding import ABLATIONS, UNCERTAIN_POOL, manipulation_train_config, trajectory_set
+from modeground.manipulation.paths import KINDS, ReplayConfig, pick_uncertain, plan_replays
 from modeground.spec import TaskSpec
 
 TABLE_Z = 0.0  # the table's top in Meta-World's world frame: detour points stay 2 cm above it
@@ -44,7 +42,7 @@ def describe(name: str) -> str:
 @dataclass(frozen=True)
 class MetaWorldSettings:
     """``task``: a Meta-World task name (:data:`.tasks.TASKS`); ``replay``: how replays are
-    perturbed and when they end (the robosuite domain's mixture and distances)."""
+    perturbed and when they end (the mixture and distances robosuite's replays use)."""
 
     task: str = "pick-place-v3"
     replay: ReplayConfig = field(default_factory=ReplayConfig)
@@ -89,7 +87,7 @@ class MetaWorldDomain(Domain):
         return asdict(self.config)
 
     def train_config(self) -> TrainConfig:
-        """The robosuite domain's manipulation training without push releases, unchanged."""
+        """The manipulation training of the robosuite domain without push releases, unchanged."""
         return manipulation_train_config(0)
 
     # --- demonstrations -----------------------------------------------------------------
@@ -134,7 +132,7 @@ class MetaWorldDomain(Domain):
 
     def uncertain_replays(self, uncertainty, spec: TaskSpec, demos):
         """Uniform replays drawn ``UNCERTAIN_POOL`` times over, of which those acting where
-        the grounding is least sure of the demonstrations' modes are kept (as robosuite's)."""
+        the grounding is least sure of the demonstrations' modes are kept (:func:`~modeground.manipulation.paths.pick_uncertain`)."""
         found = self.trajectories(demos)
         per_step = uncertainty(found.states)
         per_demo = [per_step[i, :length] for i, length in enumerate(found.lengths)]
@@ -150,7 +148,7 @@ class MetaWorldDomain(Domain):
 
     def trajectories(self, records: list[Episode]):
         """Padded by each last row; a gripper release's onset recorded for the outcome loss."""
-        return to_trajectory_set(self.task, records)
+        return trajectory_set(self.task.feature_names, records)
 
     def save_records(self, records: list[Episode], path: Path) -> None:
         save_episodes(path, self.task.name, records)

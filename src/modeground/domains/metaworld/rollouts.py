@@ -5,8 +5,8 @@ hand motion (``ACTION_NOISE``), kept only when it succeeds. It ends once success
 ``SUCCESS_HOLD`` steps, as robosuite's demonstration collection ends an episode (its
 ``task_completion_hold_count``), or after ``MAX_STEPS``.
 
-A replay follows a demonstration's hand path with one perturbation, with the robosuite
-domain's tracker and perturbations (:mod:`modeground.domains.robosuite.replay`), moving
+A replay follows a demonstration's hand path with one perturbation, with the tracker
+and perturbations arm domains share (:mod:`modeground.manipulation.paths`), moving
 the hand toward the path point ``lookahead`` steps ahead with ``TRACK_GAIN``, which
 keeps a replay at the demonstration's pace (a plain replay is 3-7 % longer than its
 demonstration; the experts' own gain, 10, made them 20-30 % longer, and assembly's
@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from modeground.domains.metaworld.episode import Episode, EpisodeRecorder
-from modeground.domains.robosuite.replay import Path, PathTracker, Perturbation, ReplayConfig
+from modeground.manipulation.paths import Path, PathTracker, Perturbation, ReplayConfig
 
 ACTION_NOISE = 0.1  # std of the noise on the expert's hand motion, in action units (1 = 1 cm per step)
 SUCCESS_HOLD = 10

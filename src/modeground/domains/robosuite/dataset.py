@@ -9,9 +9,9 @@ import numpy as np
 from modeground.data import TrajectorySet
 from modeground.domains.robosuite.episode import Episode
 from modeground.domains.robosuite.features import sign_quaternions
-from modeground.domains.robosuite.replay import release_onset
 from modeground.domains.robosuite.tasks import ManipulationTask
 from modeground.errors import InputError
+from modeground.manipulation.grounding import trajectory_set
 from modeground.domains.robosuite.robomimic import Trajectory, read_trajectories
 
 
@@ -78,14 +78,5 @@ def true_modes(task: ManipulationTask, scene, episodes: list[Episode]) -> np.nda
 
 
 def to_trajectory_set(task: ManipulationTask, episodes: list[Episode]) -> TrajectorySet:
-    """Pads to the longest episode by repeating each last row; ``lengths`` marks the real
-    steps; a gripper release's onset is recorded (:func:`replay.release_onset`)."""
-    lengths = np.array([len(e) for e in episodes], dtype=np.int64)
-    states = np.zeros((len(episodes), lengths.max(), len(task.feature_names)), dtype=np.float32)
-    for i, episode in enumerate(episodes):
-        states[i, :len(episode)] = episode.features
-        states[i, len(episode):] = episode.features[-1]
-    success = np.array([e.success for e in episodes], dtype=bool)
-    onsets = [release_onset(e) for e in episodes]
-    return TrajectorySet(states, success, lengths, task.feature_names, tuple(kind for kind, _, _ in onsets),
-                         np.array([span for _, *span in onsets], dtype=np.int64).reshape(-1, 2))
+    """:func:`modeground.manipulation.grounding.trajectory_set` in ``task``'s feature layout."""
+    return trajectory_set(task.feature_names, episodes)

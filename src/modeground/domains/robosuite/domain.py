@@ -17,41 +17,20 @@ import numpy as np
 from modeground.config import RunConfig
 from modeground.domain import Domain, Feature, GroundTruth
 from modeground.domains.robosuite.cameras import OBSERVATIONS, SceneCamera
-from modeground.domains.robosuite.dataset import episode_to_trajectory, load_episodes, to_trajectory_set, true_modes
+from modeground.domains.robosuite.dataset import episode_to_trajectory, load_episodes, true_modes
 from modeground.domains.robosuite.episode import Episode
 from modeground.domains.robosuite.policies import PolicySettings
-from modeground.domains.robosuite.probes import ProbeConfig, pick_uncertain, plan_push_releases, plan_release_probes
-from modeground.domains.robosuite.replay import KINDS, ReplayConfig, plan_replays
-from modeground.domains.robosuite.replay import Path as ReplayPath
+from modeground.domains.robosuite.probes import ProbeConfig, plan_push_releases, plan_release_probes
+from modeground.domains.robosuite.replay import path_of
 from modeground.domains.robosuite.replay import replay as replay_one
 from modeground.domains.robosuite.tasks import ManipulationTask, get_task
 from modeground.errors import InputError
-from modeground.grounding.losses import LossWeights
 from modeground.grounding.train import TrainConfig
 from modeground.grounding.vision import check_image_size
+from modeground.manipulation.grounding import ABLATIONS, UNCERTAIN_POOL, manipulation_train_config, trajectory_set
+from modeground.manipulation.paths import KINDS, ReplayConfig, pick_uncertain, plan_replays
+from modeground.manipulation.paths import Path as ReplayPath
 from modeground.spec import TaskSpec
-
-UNCERTAIN_POOL = 10  # uniform candidates drawn per replay that active sampling keeps
-ABLATIONS = ("no_outcome_loss", "no_dynamics", "no_dynamics_state", "no_prediction_losses", "no_feature_selection",
-             "kmeans")  # Table 2, and the beyond-the-paper terms
-
-
-def manipulation_train_config(push_releases: int = 0) -> TrainConfig:
-    """The training defaults for manipulation (history/manipulation-measurements.md): the dynamics loss
-    (lambda_d 15; 10 before replays ended at success, "Replays end when the task is done")
-    places the reach/contact boundary that no success label constrains;
-    the outcome loss places the modes where letting go succeeds, at weight 3 where the
-    run trains on push releases (``push_releases`` per demonstration), whose outcomes must
-    outweigh the dynamics term's pull on the placing boundary, else 1; the initial-mode
-    prior on training states keeps unconstrained states in mode 0; a failure may end
-    outside the final mode (a dropped object); the race keeps the hypothesis with the
-    lowest training loss, dynamics and outcomes included; two restarts, the lower final
-    loss kept, since a race can keep a merged grounding (history/manipulation-measurements.md,
-    "Restarts"; a third restart kept a shifted grounding on Can 1: "Push releases on by default for Square")."""
-    return TrainConfig(epochs=200, race_epochs=30, anneal_epochs=30, batch_size=50, failures_keep_final=False,
-                       prior_on_states=True, race_by="loss", restarts=2,
-                       weights=LossWeights(success=300.0, failure=1.0, init_final=1.0, dynamics=15.0,
-                                           initial_mode_prior=0.3, outcome=3.0 if push_releases else 1.0))
 
 
 def describe(name: str, task: ManipulationTask) -> str:
@@ -205,7 +184,7 @@ class RobosuiteDomain(Domain):
     def paths(self, demos: list[Episode]) -> list[ReplayPath]:
         """The demonstrations' end-effector paths (kept for the last demonstrations asked)."""
         if self._paths is None or self._paths[0] is not demos:  # held, so no other list can take its id
-            self._paths = (demos, [ReplayPath.of(self.task, d) for d in demos])
+            self._paths = (demos, [path_of(self.task, d) for d in demos])
         return self._paths[1]
 
     def draw_replays(self, demos, count: int, rng: np.random.Generator) -> list:
@@ -221,7 +200,7 @@ class RobosuiteDomain(Domain):
     def uncertain_replays(self, uncertainty, spec: TaskSpec, demos):
         """Uniform replays drawn ``UNCERTAIN_POOL`` times over, of which those acting where
         the grounding is least sure of the demonstrations' modes are kept
-        (:func:`~.probes.pick_uncertain`)."""
+        (:func:`~modeground.manipulation.paths.pick_uncertain`)."""
         found = self.trajectories(demos)
         per_step = uncertainty(found.states)
         per_demo = [per_step[i, :length] for i, length in enumerate(found.lengths)]
@@ -244,7 +223,7 @@ class RobosuiteDomain(Domain):
         camera = self.camera()
         for record in records if camera is not None else ():
             camera.register(record.features, record.states)
-        return to_trajectory_set(self.task, records)
+        return trajectory_set(self.task.feature_names, records)
 
     def save_records(self, records: list[Episode], path: Path) -> None:
         from modeground.domains.robosuite.robomimic import write_trajectories

@@ -14,7 +14,7 @@
   the object, replays releases (``gripper`` toggles) begun a few steps either side; their
   outcomes then tell the next training where letting go starts to succeed
   (history/manipulation-measurements.md, "Release probes").
-- *Replays aimed by uncertainty* (:func:`pick_uncertain`, active sampling): uniform
+- *Replays aimed by uncertainty* (:func:`modeground.manipulation.paths.pick_uncertain`, active sampling): uniform
   perturbations drawn in surplus, of which those whose span covers the demonstration
   steps the grounding is least sure of are kept. Where a perturbation sends the hand
   cannot be known before it is simulated; when it acts along the demonstration can.
@@ -26,13 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from modeground.domains.robosuite.replay import (
-    GRIPPER_TRAVEL_STEPS,
-    Path,
-    Perturbation,
-    ReplayConfig,
-    draw_push_release,
-)
+from modeground.manipulation.paths import GRIPPER_TRAVEL_STEPS, Path, Perturbation, ReplayConfig, draw_push_release
 
 
 @dataclass(frozen=True)
@@ -101,31 +95,3 @@ def plan_push_releases(paths: list[Path], config: ProbeConfig, replay_config: Re
             start = int(rng.integers(max(first, last - config.push_window), last + 1))
             plan.append((demo, draw_push_release(path, start, replay_config, rng)))
     return plan
-
-
-def perturbation_span(p: Perturbation) -> tuple[int, int]:
-    """The demonstration steps a perturbation acts over, first and last: a detour from X to
-    Y, an impulse's steps from X, a toggle's steps (both, where it has both)."""
-    spans = []
-    if p.kind in ("detour", "detour+gripper"):
-        spans.append((p.start, p.end))
-    if p.kind in ("impulse", "push+release"):
-        spans.append((p.start, p.start + p.steps))
-    if p.toggle_start >= 0:
-        spans.append((p.toggle_start, p.toggle_start + p.toggle_steps))
-    if not spans:
-        return p.start, p.start
-    return min(a for a, _ in spans), max(b for _, b in spans)
-
-
-def pick_uncertain(pool: list[tuple[int, Perturbation]], step_uncertainty: list[np.ndarray], count: int,
-                   rng: np.random.Generator) -> list[tuple[int, Perturbation]]:
-    """``count`` of the (demo index, perturbation) pairs of ``pool``, drawn without
-    replacement with probabilities in proportion to the largest uncertainty
-    (``step_uncertainty[demo]: (T,)``) over each one's :func:`perturbation_span`, in
-    ``pool``'s order; every candidate keeps a floor of a hundredth of the mean weight."""
-    weights = np.array([float(step_uncertainty[demo][slice(first, max(first, last) + 1)].max(initial=0.0))
-                        for demo, p in pool for first, last in [perturbation_span(p)]])
-    weights = weights + 0.01 * max(weights.mean(), 1e-12)
-    pick = rng.choice(len(pool), size=min(count, len(pool)), replace=False, p=weights / weights.sum())
-    return [pool[i] for i in np.sort(pick)]
