@@ -1,0 +1,56 @@
+"""Meta-World through the one run loop: the command, its results, resume and workers."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from modeground.domains.metaworld.domain import MetaWorldDomain, MetaWorldSettings
+from modeground.manipulation.grounding import ABLATIONS
+
+
+@pytest.mark.metaworld
+def test_replays_are_the_same_in_a_worker_as_here(pick_place):
+    sim, demos = pick_place
+    domain = MetaWorldDomain(MetaWorldSettings())
+    domain._sim = sim
+    draws = domain.draw_replays(demos, 4, np.random.default_rng(0))
+    here = domain.replay(demos, draws)
+    fresh = MetaWorldDomain(MetaWorldSettings())  # its own environment, as a worker process makes
+    there = fresh.replay(demos, draws[2:])
+    assert [r.attrs for r in here[2:]] == [r.attrs for r in there]
+    assert all(np.array_equal(a.features, b.features) for a, b in zip(here[2:], there))
+    data = domain.trajectories(here)
+    assert data.states.shape == (4, max(len(r) for r in here), 16) and data.success.tolist() == [r.success for r in here]
+    assert domain.ground_truth().modes(here).shape == data.states.shape[:2]
+
+
+@pytest.mark.metaworld
+@pytest.mark.slow
+def test_run_metaworld_end_to_end_and_rerun(tmp_path):
+    from typer.testing import CliRunner
+
+    from modeground.cli import app
+
+    runner = CliRunner()
+    out = tmp_path / "run"
+    args = ["run", "metaworld", "--task", "hammer-v3", "--demos", "2", "--replays", "8", "--workers", "2",
+            "--epochs", "3", "--hypotheses", "2", "--out", str(out)]
+    first = runner.invoke(app, args)
+    assert first.exit_code == 0, first.output
+    results = json.loads((out / "results.json").read_text())
+    assert results["domain"] == "metaworld" and results["task"] == "hammer-v3"
+    assert 0.0 <= results["mode_accuracy"] <= 1.0 and set(results["ablations"]) == set(ABLATIONS)
+    assert results["replays"] == 8 and results["demos"] == 2 and results["oracle_calls"] == 8
+    for name in ("demos.hdf5", "replays.hdf5", "spec.json", "segmentation.png", "model/model.safetensors"):
+        assert (out / name).is_file(), name
+    states = {p: p.read_bytes() for p in (out / "model").rglob("train_state.json")}
+    again = runner.invoke(app, args)
+    assert again.exit_code == 0, again.output
+    rerun = json.loads((out / "results.json").read_text())
+    assert rerun["mode_accuracy"] == results["mode_accuracy"] and rerun["replay_seconds"] == results["replay_seconds"]
+    assert {p: p.read_bytes() for p in (out / "model").rglob("train_state.json")} == states
+    other = runner.invoke(app, [*args[:3], "assembly-v3", *args[4:]])
+    assert other.exit_code == 2 and "'domain_settings.task' = \"hammer-v3\", not \"assembly-v3\"" in " ".join(other.output.split())
