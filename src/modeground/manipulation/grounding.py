@@ -7,7 +7,7 @@ import numpy as np
 from modeground.data import TrajectorySet
 from modeground.grounding.losses import LossWeights
 from modeground.grounding.train import TrainConfig
-from modeground.manipulation.paths import release_onset
+from modeground.manipulation.paths import GRIPPER_TRAVEL_STEPS, motion_onset, release_onset
 
 UNCERTAIN_POOL = 10  # uniform candidates drawn per replay that active sampling keeps
 ABLATIONS = ("no_outcome_loss", "no_dynamics", "no_dynamics_state", "no_prediction_losses", "no_feature_selection",
@@ -32,17 +32,22 @@ def manipulation_train_config(push_releases: int = 0) -> TrainConfig:
                                            initial_mode_prior=0.3, outcome=3.0 if push_releases else 1.0))
 
 
-def trajectory_set(feature_names: tuple[str, ...], episodes: list) -> TrajectorySet:
+def trajectory_set(feature_names: tuple[str, ...], episodes: list, travel_steps: int = GRIPPER_TRAVEL_STEPS,
+                   motions: bool = False) -> TrajectorySet:
     """Episodes (each with ``features (T, D)`` in ``feature_names`` order, ``success``,
     and what :func:`~modeground.manipulation.paths.release_onset` reads) as a trajectory
     set: padded to the longest episode by repeating each last row, ``lengths`` marking the
-    real steps, a gripper release's onset recorded for the outcome loss."""
+    real steps, a gripper release's onset recorded for the outcome loss (``travel_steps``:
+    the gripper's time to close, as :func:`~modeground.manipulation.paths.release_onset` reads it);
+    with ``motions``, a detour's or impulse's onset too (:func:`~modeground.manipulation.paths.motion_onset`)."""
     lengths = np.array([len(e) for e in episodes], dtype=np.int64)
     states = np.zeros((len(episodes), lengths.max(), len(feature_names)), dtype=np.float32)
     for i, episode in enumerate(episodes):
         states[i, :len(episode)] = episode.features
         states[i, len(episode):] = episode.features[-1]
     success = np.array([e.success for e in episodes], dtype=bool)
-    onsets = [release_onset(e) for e in episodes]
+    onsets = [release_onset(e, travel_steps) for e in episodes]
+    if motions:
+        onsets = [onset if onset[0] else motion_onset(e) for onset, e in zip(onsets, episodes)]
     return TrajectorySet(states, success, lengths, feature_names, tuple(kind for kind, _, _ in onsets),
                          np.array([span for _, *span in onsets], dtype=np.int64).reshape(-1, 2))

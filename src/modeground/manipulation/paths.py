@@ -33,7 +33,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 KINDS = ("none", "detour", "impulse", "gripper", "detour+gripper", "push+release", "stop")
-GRIPPER_TRAVEL_STEPS = 10  # the command moves the fingers 0.2 per step: fully open to closed
+GRIPPER_TRAVEL_STEPS = 10  # robosuite's Panda: the command moves the fingers 0.2 per step, open to closed
 
 
 @dataclass(frozen=True)
@@ -88,7 +88,9 @@ class Path:
     def __len__(self) -> int:
         return len(self.pos)
 
-def draw_perturbation(kind: str, path: Path, table_z: float, config: ReplayConfig, rng: np.random.Generator) -> Perturbation:
+
+def draw_perturbation(kind: str, path: Path, table_z: float, config: ReplayConfig,
+                      rng: np.random.Generator) -> Perturbation:
     n = len(path)
     fields: dict = {"kind": kind}
     if kind == "stop":
@@ -186,15 +188,15 @@ class PathTracker:
         return target, rot, float(gripper)
 
 
-def release_onset(episode) -> tuple[str, int, int]:
+def release_onset(episode, travel_steps: int = GRIPPER_TRAVEL_STEPS) -> tuple[str, int, int]:
     """A replay's letting go of a gripped object as the outcome loss reads it, with the
     control steps ``[start, stop)`` it spans; ``("", 0, 0)`` for any other replay.
     ``episode``: ``actions (T, A)`` (the gripper command last, positive: closing) and
     ``attrs["perturbation"]`` as the replay recorded it.
 
     - ``("gripper release", toggle start, toggle end)``: a ``gripper`` toggle that opened a
-      gripper the demonstration had held closed for at least ``GRIPPER_TRAVEL_STEPS``
-      (so the object was gripped, and the toggle let go of it);
+      gripper the demonstration had held closed for at least ``travel_steps``, the
+      gripper's time to close (so the object was gripped, and the toggle let go of it);
     - ``("push release", toggle start, toggle end)``: a ``push+release`` whose push began
       with the gripper held closed that long, and whose toggle at the push's peak opened
       it. Like any release it begins where the gripper opens, in the state the push led
@@ -209,8 +211,7 @@ def release_onset(episode) -> tuple[str, int, int]:
     held_from = {"gripper": toggle, "push+release": p.get("push_began", -1)}.get(kind, -1)
     if not 0 <= held_from <= toggle < len(episode) or episode.actions[toggle, -1] >= 0:
         return "", 0, 0
-    if held_from < GRIPPER_TRAVEL_STEPS or \
-            not (episode.actions[held_from - GRIPPER_TRAVEL_STEPS:toggle, -1] > 0).all():
+    if held_from < travel_steps or not (episode.actions[held_from - travel_steps:toggle, -1] > 0).all():
         return "", 0, 0  # held closed by the demonstration's own commands up to the toggle
     name = "gripper release" if kind == "gripper" else "push release"
     return name, toggle, min(toggle + p["toggle_steps"], len(episode))
@@ -242,3 +243,17 @@ def pick_uncertain(pool: list[tuple[int, Perturbation]], step_uncertainty: list[
     weights = weights + 0.01 * max(weights.mean(), 1e-12)
     pick = rng.choice(len(pool), size=min(count, len(pool)), replace=False, p=weights / weights.sum())
     return [pool[i] for i in np.sort(pick)]
+
+
+MOTIONS = ("impulse",)  # the perturbations that move the hand off its path and back, skipping nothing
+
+
+def motion_onset(episode) -> tuple[str, int, int]:
+    """Where a replay's hand left its path, for the outcome loss, with the control step
+    ``[start, start + 1)`` it left at: ``(kind, start, start + 1)`` for a ``detour`` or an
+    ``impulse`` whose record holds that step (``push_began``), else ``("", 0, 0)``."""
+    p = episode.attrs.get("perturbation") or {}
+    began = p.get("push_began", -1)
+    if p.get("kind") not in MOTIONS or not 0 <= began < len(episode):
+        return "", 0, 0
+    return p["kind"], began, began + 1

@@ -23,7 +23,8 @@ def test_replays_are_the_same_in_a_worker_as_here(pick_place):
     assert [r.attrs for r in here[2:]] == [r.attrs for r in there]
     assert all(np.array_equal(a.features, b.features) for a, b in zip(here[2:], there))
     data = domain.trajectories(here)
-    assert data.states.shape == (4, max(len(r) for r in here), 16) and data.success.tolist() == [r.success for r in here]
+    assert data.states.shape == (4, max(len(r) for r in here), 16)
+    assert data.success.tolist() == [r.success for r in here]
     assert domain.ground_truth().modes(here).shape == data.states.shape[:2]
 
 
@@ -53,4 +54,5 @@ def test_run_metaworld_end_to_end_and_rerun(tmp_path):
     assert rerun["mode_accuracy"] == results["mode_accuracy"] and rerun["replay_seconds"] == results["replay_seconds"]
     assert {p: p.read_bytes() for p in (out / "model").rglob("train_state.json")} == states
     other = runner.invoke(app, [*args[:3], "assembly-v3", *args[4:]])
-    assert other.exit_code == 2 and "'domain_settings.task' = \"hammer-v3\", not \"assembly-v3\"" in " ".join(other.output.split())
+    message = " ".join(other.output.split())
+    assert other.exit_code == 2 and "'domain_settings.task' = \"hammer-v3\", not \"assembly-v3\"" in message

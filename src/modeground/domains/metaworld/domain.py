@@ -17,6 +17,7 @@ import numpy as np
 from modeground.config import RunConfig
 from modeground.domain import Domain, Feature, GroundTruth
 from modeground.domains.metaworld.episode import Episode, load_episodes, save_episodes
+from modeground.domains.metaworld.rollouts import GRIPPER_TRAVEL_STEPS
 from modeground.domains.metaworld.tasks import MetaWorldTask, get_task
 from modeground.errors import InputError
 from modeground.grounding.train import TrainConfig
@@ -42,10 +43,15 @@ def describe(name: str) -> str:
 @dataclass(frozen=True)
 class MetaWorldSettings:
     """``task``: a Meta-World task name (:data:`.tasks.TASKS`); ``replay``: how replays are
-    perturbed and when they end (the mixture and distances robosuite's replays use)."""
+    perturbed and when they end (the mixture and distances robosuite's replays use);
+    ``motion_onsets``: the outcome loss also learns where an impulse (the hand pushed off
+    its path and back) succeeds, besides where letting go does (off by default: on the
+    development seeds 100 and 101 it raised hammer's accuracy from 0.669 and 0.678 to
+    0.926 and 0.704, and lowered assembly's from 0.627 and 0.617 to 0.34 and 0.275)."""
 
     task: str = "pick-place-v3"
     replay: ReplayConfig = field(default_factory=ReplayConfig)
+    motion_onsets: bool = False
 
     def __post_init__(self) -> None:
         get_task(self.task)
@@ -132,7 +138,8 @@ class MetaWorldDomain(Domain):
 
     def uncertain_replays(self, uncertainty, spec: TaskSpec, demos):
         """Uniform replays drawn ``UNCERTAIN_POOL`` times over, of which those acting where
-        the grounding is least sure of the demonstrations' modes are kept (:func:`~modeground.manipulation.paths.pick_uncertain`)."""
+        the grounding is least sure of the demonstrations' modes are kept
+        (:func:`~modeground.manipulation.paths.pick_uncertain`)."""
         found = self.trajectories(demos)
         per_step = uncertainty(found.states)
         per_demo = [per_step[i, :length] for i, length in enumerate(found.lengths)]
@@ -147,8 +154,10 @@ class MetaWorldDomain(Domain):
         return [replay(self.sim, paths[d], p, self.config.replay) for d, p in draws]
 
     def trajectories(self, records: list[Episode]):
-        """Padded by each last row; a gripper release's onset recorded for the outcome loss."""
-        return trajectory_set(self.task.feature_names, records)
+        """Padded by each last row; a gripper release's onset recorded for the outcome loss,
+        counted once the Sawyer's fingers have had time to close (``GRIPPER_TRAVEL_STEPS``),
+        and an impulse's where ``motion_onsets``."""
+        return trajectory_set(self.task.feature_names, records, GRIPPER_TRAVEL_STEPS, self.config.motion_onsets)
 
     def save_records(self, records: list[Episode], path: Path) -> None:
         save_episodes(path, self.task.name, records)

@@ -4,8 +4,8 @@ Each mode starts the first time its event happens after the previous mode began,
 modes of a demonstration run 0, 1, ..., K-1 in order. The events (:func:`events`, read
 from the simulator at every step):
 
-- pick-place-v3 (3): reach until both gripper pads touch the puck; carry it; at the goal: the puck within ``GOAL_RADIUS`` of the
-  goal (Meta-World's success radius, 7 cm).
+- pick-place-v3 (3): reach until both gripper pads touch the puck; carry it; at the
+  goal: the puck within ``GOAL_RADIUS`` of the goal (Meta-World's success radius, 7 cm).
 - assembly-v3 (4): reach until both pads touch the nut; carry; aligned: the
   nut's centre within ``ALIGN_RADIUS`` of the peg's axis (2 cm: Meta-World's success
   tolerance); lowered: aligned, with the nut's centre below the peg's top (the success).

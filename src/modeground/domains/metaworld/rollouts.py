@@ -26,6 +26,9 @@ from modeground.manipulation.paths import Path, PathTracker, Perturbation, Repla
 ACTION_NOISE = 0.1  # std of the noise on the expert's hand motion, in action units (1 = 1 cm per step)
 SUCCESS_HOLD = 10
 MAX_STEPS = 500     # Meta-World's own horizon
+# the Sawyer's fingers stop closing 14-20 steps after the close command (5 expert demonstrations
+# of each task): a toggle counts as letting go of the object only after that long closed
+GRIPPER_TRAVEL_STEPS = 20
 TRACK_GAIN = 33.0   # 1 / (lookahead 3 x 1 cm per action unit): full speed at a point 3 cm ahead
 
 
@@ -69,4 +72,4 @@ def replay(sim, path: Path, perturbation: Perturbation, config: ReplayConfig) ->
         recorder.step(sim.move_action(target, gripper, TRACK_GAIN))
         settle += tracker.done
         held = held + 1 if sim.success else 0
-    return recorder.finish(perturbation=perturbation.to_dict())
+    return recorder.finish(perturbation=perturbation.to_dict() | {"push_began": tracker.push_began})
