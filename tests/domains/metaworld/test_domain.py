@@ -56,3 +56,9 @@ def test_run_metaworld_end_to_end_and_rerun(tmp_path):
     other = runner.invoke(app, [*args[:3], "assembly-v3", *args[4:]])
     message = " ".join(other.output.split())
     assert other.exit_code == 2 and "'domain_settings.task' = \"hammer-v3\", not \"assembly-v3\"" in message
+
+
+def test_hammer_learns_where_impulses_succeed_by_default():
+    assert MetaWorldSettings.for_task("hammer-v3").motion_onsets
+    assert not MetaWorldSettings.for_task("assembly-v3").motion_onsets
+    assert not MetaWorldSettings.for_task("hammer-v3", motion_onsets=False).motion_onsets

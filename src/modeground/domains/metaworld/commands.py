@@ -47,8 +47,9 @@ def run_metaworld(task: str = typer.Option(..., help=", ".join(TASKS)), seed: in
                   workers: Optional[int] = typer.Option(None, min=1, help="simulator processes for the replays "
                                                         f"(default {METAWORLD_RUN.workers})"),
                   ablations: Optional[str] = typer.Option(None, help=ABLATIONS_HELP + " (default all)"),
-                  motion_onsets: bool = typer.Option(False, help="the outcome loss also learns where pushing the "
-                                                     "hand off its path and back succeeds, not only letting go"),
+                  motion_onsets: Optional[bool] = typer.Option(None, help="the outcome loss also learns where "
+                                                               "pushing the hand off its path and back succeeds, "
+                                                               "not only letting go (default: hammer's on, else off)"),
                   epochs: Optional[int] = EPOCHS_OPTION, hypotheses: Optional[int] = HYPOTHESES_OPTION,
                   restarts: Optional[int] = RESTARTS_OPTION,
                   budget: Optional[int] = BUDGET_OPTION, sampling: str = SAMPLING_OPTION,
@@ -69,7 +70,7 @@ def run_metaworld(task: str = typer.Option(..., help=", ".join(TASKS)), seed: in
     with user_errors():
         if budget is not None and replays:
             raise InputError("give either '--budget' or '--replays'")
-        domain = MetaWorldDomain(MetaWorldSettings(task=task, motion_onsets=motion_onsets))
+        domain = MetaWorldDomain(MetaWorldSettings.for_task(task, motion_onsets))
         config = MetaWorldDomain.run_config(seed)
         config = replace(config, replays=replace(config.replays, count=replays or config.replays.count))
         config = finish_run_config(config, domain, seed, ablations=ablations, epochs=epochs, hypotheses=hypotheses,

@@ -45,9 +45,10 @@ class MetaWorldSettings:
     """``task``: a Meta-World task name (:data:`.tasks.TASKS`); ``replay``: how replays are
     perturbed and when they end (the mixture and distances robosuite's replays use);
     ``motion_onsets``: the outcome loss also learns where an impulse (the hand pushed off
-    its path and back) succeeds, besides where letting go does (off by default: on the
-    development seeds 100 and 101 it raised hammer's accuracy from 0.669 and 0.678 to
-    0.926 and 0.704, and lowered assembly's from 0.627 and 0.617 to 0.34 and 0.275)."""
+    its path and back) succeeds, besides where letting go does (the task's default,
+    :meth:`for_task`: on the development seeds 100 and 101 it raised hammer's accuracy from
+    0.669 and 0.678 to 0.926 and 0.704, and lowered assembly's from 0.627 and 0.617 to
+    0.34 and 0.275)."""
 
     task: str = "pick-place-v3"
     replay: ReplayConfig = field(default_factory=ReplayConfig)
@@ -55,6 +56,12 @@ class MetaWorldSettings:
 
     def __post_init__(self) -> None:
         get_task(self.task)
+
+    @classmethod
+    def for_task(cls, task: str, motion_onsets: bool | None = None, **fields) -> MetaWorldSettings:
+        """The defaults for ``task``: its own ``motion_onsets`` unless given."""
+        return cls(task=task, motion_onsets=get_task(task).motion_onsets if motion_onsets is None else motion_onsets,
+                   **fields)
 
 
 class MetaWorldDomain(Domain):

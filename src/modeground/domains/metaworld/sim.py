@@ -25,7 +25,7 @@ P_GAIN = 10.0  # the expert policies' own gain: action = gain * (target - hand),
 def import_metaworld():
     try:
         import metaworld
-        import metaworld.policies
+        import metaworld.policies  # noqa: F401 (the expert policies, looked up by name)
     except ImportError:
         raise InputError("the metaworld domain needs the [metaworld] extra: pip install 'modeground[metaworld]'") \
             from None

@@ -14,7 +14,10 @@ class MetaWorldTask:
     goal position it observes (None where the goal is fixed and adds nothing);
     ``grasped``: the body the gripper takes hold of, as Meta-World's model names it;
     ``policy``: the expert policy's class in ``metaworld.policies``; ``num_modes``: the
-    ground-truth modes of :mod:`.modes`."""
+    ground-truth modes of :mod:`.modes`; ``motion_onsets``: whether ``run metaworld``'s
+    outcome loss learns where impulses succeed by default (:class:`.domain.MetaWorldSettings`;
+    on for hammer, where an open hand knocks the hammer aside: chosen on the development
+    seeds 100 and 101, docs/metaworld.md)."""
 
     name: str
     description: str
@@ -23,6 +26,7 @@ class MetaWorldTask:
     grasped: str
     policy: str
     num_modes: int
+    motion_onsets: bool = False
 
     @property
     def features(self) -> tuple[tuple[str, int], ...]:
@@ -44,7 +48,8 @@ TASKS = {
     "assembly-v3": MetaWorldTask("assembly-v3", "pick up the round nut by its handle and fit it onto the peg",
                                  ("nut",), "peg", "asmbly_peg", "SawyerAssemblyV3Policy", 4),
     "hammer-v3": MetaWorldTask("hammer-v3", "pick up the hammer and drive the nail into the wall with it",
-                               ("hammer", "nail"), None, "hammer", "SawyerHammerV3Policy", 3),
+                               ("hammer", "nail"), None, "hammer", "SawyerHammerV3Policy", 3,
+                               motion_onsets=True),
 }
 
 

@@ -1,0 +1,37 @@
+"""What arm domains share: release and impulse onsets in the trajectory layout."""
+
+from types import SimpleNamespace
+
+import numpy as np
+
+from modeground.manipulation.grounding import trajectory_set
+from modeground.manipulation.paths import motion_onset, release_onset
+
+CLOSED, OPEN = 1.0, -1.0
+
+
+class Episode(SimpleNamespace):
+    def __len__(self) -> int:
+        return len(self.actions)
+
+
+def episode(gripper: list[float], **perturbation) -> Episode:
+    n = len(gripper)
+    return Episode(features=np.zeros((n, 2), np.float32), actions=np.c_[np.zeros((n, 3)), gripper], success=True,
+                   attrs={"perturbation": perturbation})
+
+
+def test_a_release_counts_once_the_gripper_had_time_to_close():
+    commands = [OPEN] * 10 + [CLOSED] * 15 + [OPEN] * 5 + [CLOSED] * 20  # the toggle opens at step 25
+    toggled = episode(commands, kind="gripper", toggle_start=25, toggle_steps=5)
+    assert release_onset(toggled) == ("gripper release", 25, 30)  # closed 15 steps: robosuite's 10 have passed
+    assert release_onset(toggled, travel_steps=20) == ("", 0, 0)  # a Sawyer's 20 have not
+
+
+def test_impulse_onsets_join_the_layout_only_when_asked():
+    impulse = episode([OPEN] * 40, kind="impulse", start=12, steps=20, push_began=13)
+    detour = episode([OPEN] * 40, kind="detour", start=12, end=30, push_began=13)
+    assert motion_onset(impulse) == ("impulse", 13, 14) and motion_onset(detour) == ("", 0, 0)
+    assert trajectory_set(("a", "b"), [impulse, detour]).perturbations == ("", "")
+    laid_out = trajectory_set(("a", "b"), [impulse, detour], motions=True)
+    assert laid_out.perturbations == ("impulse", "") and laid_out.perturbed_steps.tolist() == [[13, 14], [0, 0]]
