@@ -171,6 +171,7 @@ def test_recorded_nav_plans_match_the_nav_spec():
 
 def test_every_shipped_recording_parses():
     names = {r.name for r in load_recordings()}
-    assert names == {"nav_3_modes", "nav_4_modes", "nav_5_modes", "lift", "can", "square"}
+    assert names == {"nav_3_modes", "nav_4_modes", "nav_5_modes", "lift", "can", "square", "pick-place-v3",
+                     "assembly-v3", "hammer-v3"}
     for recording in load_recordings():
         assert parse_reply(recording.reply, recording.features).spec.num_modes >= 3

@@ -31,3 +31,14 @@ def test_features_follow_the_observed_objects_and_goal():
     assert TASKS["assembly-v3"].num_modes == 4 and len(TASKS["assembly-v3"].feature_names) == 16
     with pytest.raises(InputError, match="unknown Meta-World task 'reach-v3'"):
         get_task("reach-v3")
+
+
+def test_each_task_has_a_recorded_plan_over_its_features():
+    from modeground.llm.parse import parse_reply
+    from modeground.llm.recordings import find_recording
+
+    for task in TASKS.values():
+        recording = find_recording(task.description)
+        assert recording.features == tuple(name for name, _ in task.features)
+        spec = parse_reply(recording.reply, recording.features).spec
+        assert spec.num_modes == task.num_modes and set(spec.features) <= set(recording.features)
