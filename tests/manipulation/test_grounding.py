@@ -3,8 +3,10 @@
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 
-from modeground.manipulation.grounding import trajectory_set
+from modeground.errors import InputError
+from modeground.manipulation.grounding import successful_demonstrations, trajectory_set
 from modeground.manipulation.paths import motion_onset, release_onset
 
 CLOSED, OPEN = 1.0, -1.0
@@ -35,3 +37,15 @@ def test_impulse_onsets_join_the_layout_only_when_asked():
     assert trajectory_set(("a", "b"), [impulse, detour]).perturbations == ("", "")
     laid_out = trajectory_set(("a", "b"), [impulse, detour], motions=True)
     assert laid_out.perturbations == ("impulse", "") and laid_out.perturbed_steps.tolist() == [[13, 14], [0, 0]]
+
+
+def test_demonstrations_are_the_first_successful_attempts_and_a_failing_demonstrator_is_named():
+    tried = []
+
+    def attempt(a: int) -> Episode:
+        tried.append(a)
+        return Episode(success=a % 3 != 0)  # attempts 0, 3, 6, ... fail
+
+    assert successful_demonstrations(attempt, 3, "the test") and tried == [0, 1, 2, 3, 4]
+    with pytest.raises(InputError, match="the test's expert succeeded 0 times in 6 attempts"):
+        successful_demonstrations(lambda a: Episode(success=False), 2, "the test's expert")

@@ -2,12 +2,21 @@
 
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 
 from modeground.data import TrajectorySet
+from modeground.errors import InputError
 from modeground.grounding.losses import LossWeights
 from modeground.grounding.train import TrainConfig
-from modeground.manipulation.paths import GRIPPER_TRAVEL_STEPS, motion_onset, release_onset
+from modeground.manipulation.paths import (
+    GRIPPER_TRAVEL_STEPS,
+    motion_onset,
+    pick_uncertain,
+    plan_replays,
+    release_onset,
+)
 
 UNCERTAIN_POOL = 10  # uniform candidates drawn per replay that active sampling keeps
 ABLATIONS = ("no_outcome_loss", "no_dynamics", "no_dynamics_state", "no_prediction_losses", "no_feature_selection",
@@ -51,3 +60,29 @@ def trajectory_set(feature_names: tuple[str, ...], episodes: list, travel_steps:
         onsets = [onset if onset[0] else motion_onset(e) for onset, e in zip(onsets, episodes)]
     return TrajectorySet(states, success, lengths, feature_names, tuple(kind for kind, _, _ in onsets),
                          np.array([span for _, *span in onsets], dtype=np.int64).reshape(-1, 2))
+
+
+def successful_demonstrations(attempt: Callable[[int], object], count: int, who: str, max_tries: int = 3) -> list:
+    """The first ``count`` successful episodes of ``attempt(0)``, ``attempt(1)``, ...; a clear
+    error naming ``who`` (the demonstrator) after ``max_tries * count`` attempts."""
+    demos, tries = [], 0
+    while len(demos) < count:
+        if tries >= max_tries * count:
+            raise InputError(f"{who} succeeded {len(demos)} times in {tries} attempts")
+        episode = attempt(tries)
+        tries += 1
+        if episode.success:
+            demos.append(episode)
+    return demos
+
+
+def aim_by_uncertainty(paths: list, demos: TrajectorySet, uncertainty: Callable, table_z: float,
+                       config) -> Callable:
+    """Active sampling for an arm domain: uniform replays of ``paths`` drawn ``UNCERTAIN_POOL``
+    times over, of which those acting where ``uncertainty(states)`` is largest on the
+    demonstrations (``demos``, laid out as the domain lays them out) are kept
+    (:func:`~modeground.manipulation.paths.pick_uncertain`); a function ``(count, rng) -> draws``."""
+    per_step = uncertainty(demos.states)
+    per_demo = [per_step[i, :length] for i, length in enumerate(demos.lengths)]
+    return lambda count, rng: pick_uncertain(plan_replays(paths, count * UNCERTAIN_POOL, table_z, config, rng),
+                                             per_demo, count, rng)

@@ -21,8 +21,14 @@ from modeground.domains.metaworld.rollouts import GRIPPER_TRAVEL_STEPS
 from modeground.domains.metaworld.tasks import MetaWorldTask, get_task
 from modeground.errors import InputError
 from modeground.grounding.train import TrainConfig
-from modeground.manipulation.grounding import ABLATIONS, UNCERTAIN_POOL, manipulation_train_config, trajectory_set
-from modeground.manipulation.paths import KINDS, ReplayConfig, pick_uncertain, plan_replays
+from modeground.manipulation.grounding import (
+    ABLATIONS,
+    aim_by_uncertainty,
+    manipulation_train_config,
+    successful_demonstrations,
+    trajectory_set,
+)
+from modeground.manipulation.paths import KINDS, ReplayConfig, plan_replays
 from modeground.spec import TaskSpec
 
 TABLE_Z = 0.0  # the table's top in Meta-World's world frame: detour points stay 2 cm above it
@@ -110,17 +116,12 @@ class MetaWorldDomain(Domain):
         and noise of attempt ``a`` come from ``seed * 100_000 + a``)."""
         from modeground.domains.metaworld.rollouts import expert_demo
 
-        demos, attempt = [], 0
-        while len(demos) < count:
-            if attempt >= max_tries * count:
-                raise InputError(f"Meta-World's {self.task.name} expert succeeded {len(demos)} times "
-                                 f"in {attempt} attempts")
-            episode = expert_demo(self.sim, seed * 100_000 + attempt)
-            episode.attrs["attempt"] = attempt
-            attempt += 1
-            if episode.success:
-                demos.append(episode)
-        return demos
+        def attempt(a: int) -> Episode:
+            episode = expert_demo(self.sim, seed * 100_000 + a)
+            episode.attrs["attempt"] = a
+            return episode
+
+        return successful_demonstrations(attempt, count, f"Meta-World's {self.task.name} expert", max_tries)
 
     def load_demonstrations(self, path: Path) -> list[Episode]:
         """A file of episodes as this domain saves them (a run's ``demos.hdf5``)."""
@@ -146,13 +147,9 @@ class MetaWorldDomain(Domain):
     def uncertain_replays(self, uncertainty, spec: TaskSpec, demos):
         """Uniform replays drawn ``UNCERTAIN_POOL`` times over, of which those acting where
         the grounding is least sure of the demonstrations' modes are kept
-        (:func:`~modeground.manipulation.paths.pick_uncertain`)."""
-        found = self.trajectories(demos)
-        per_step = uncertainty(found.states)
-        per_demo = [per_step[i, :length] for i, length in enumerate(found.lengths)]
-        paths, config = self.paths(demos), self.config.replay
-        return lambda count, rng: pick_uncertain(plan_replays(paths, count * UNCERTAIN_POOL, TABLE_Z, config, rng),
-                                                 per_demo, count, rng)
+        (:func:`~modeground.manipulation.grounding.aim_by_uncertainty`)."""
+        return aim_by_uncertainty(self.paths(demos), self.trajectories(demos), uncertainty, TABLE_Z,
+                                  self.config.replay)
 
     def replay(self, demos, draws) -> list[Episode]:
         from modeground.domains.metaworld.rollouts import replay

@@ -27,8 +27,14 @@ from modeground.domains.robosuite.tasks import ManipulationTask, get_task
 from modeground.errors import InputError
 from modeground.grounding.train import TrainConfig
 from modeground.grounding.vision import check_image_size
-from modeground.manipulation.grounding import ABLATIONS, UNCERTAIN_POOL, manipulation_train_config, trajectory_set
-from modeground.manipulation.paths import KINDS, ReplayConfig, pick_uncertain, plan_replays
+from modeground.manipulation.grounding import (
+    ABLATIONS,
+    aim_by_uncertainty,
+    manipulation_train_config,
+    successful_demonstrations,
+    trajectory_set,
+)
+from modeground.manipulation.paths import KINDS, ReplayConfig, plan_replays
 from modeground.manipulation.paths import Path as ReplayPath
 from modeground.spec import TaskSpec
 
@@ -150,16 +156,8 @@ class RobosuiteDomain(Domain):
 
     def demonstrations(self, count: int, seed: int, max_tries: int = 3) -> list[Episode]:
         """``count`` successful scripted demonstrations, from attempts 0, 1, ... (:meth:`scripted_attempt`)."""
-        demos, attempt = [], 0
-        while len(demos) < count:
-            if attempt >= max_tries * count:
-                raise InputError(f"the scripted {self.task.name} demonstrator succeeded {len(demos)} times "
-                                 f"in {attempt} attempts")
-            episode = self.scripted_attempt(seed, attempt)
-            attempt += 1
-            if episode.success:
-                demos.append(episode)
-        return demos
+        return successful_demonstrations(lambda attempt: self.scripted_attempt(seed, attempt), count,
+                                         f"the scripted {self.task.name} demonstrator", max_tries)
 
     def scripted_attempt(self, seed: int, attempt: int) -> Episode:
         """The scripted demonstrator's attempt ``attempt`` (objects placed from seed
@@ -200,13 +198,9 @@ class RobosuiteDomain(Domain):
     def uncertain_replays(self, uncertainty, spec: TaskSpec, demos):
         """Uniform replays drawn ``UNCERTAIN_POOL`` times over, of which those acting where
         the grounding is least sure of the demonstrations' modes are kept
-        (:func:`~modeground.manipulation.paths.pick_uncertain`)."""
-        found = self.trajectories(demos)
-        per_step = uncertainty(found.states)
-        per_demo = [per_step[i, :length] for i, length in enumerate(found.lengths)]
-        paths, table_z, config = self.paths(demos), self.sim.scene.table_z, self.config.replay
-        return lambda count, rng: pick_uncertain(plan_replays(paths, count * UNCERTAIN_POOL, table_z, config, rng),
-                                                 per_demo, count, rng)
+        (:func:`~modeground.manipulation.grounding.aim_by_uncertainty`)."""
+        return aim_by_uncertainty(self.paths(demos), self.trajectories(demos), uncertainty, self.sim.scene.table_z,
+                                  self.config.replay)
 
     def probes(self, predict, spec: TaskSpec, demos):
         """Releases around each mode change of the grounding's segmentation of the demonstrations."""
