@@ -31,6 +31,7 @@ def test_replays_are_the_same_in_a_worker_as_here(pick_place):
 @pytest.mark.metaworld
 @pytest.mark.slow
 def test_run_metaworld_end_to_end_and_rerun(tmp_path):
+    pytest.importorskip("metaworld", reason="the [metaworld] extra is not installed")
     from typer.testing import CliRunner
 
     from modeground.cli import app

@@ -85,6 +85,7 @@ def test_the_episode_file_round_trip_and_its_refusals(pick_place, tmp_path):
 
 @pytest.mark.parametrize("name", ["assembly-v3", "hammer-v3"])
 def test_the_other_tasks_expert_reaches_its_last_mode(name):
+    pytest.importorskip("metaworld", reason="the [metaworld] extra is not installed")
     from modeground.domains.metaworld.rollouts import expert_demo
     from modeground.domains.metaworld.sim import MetaWorldSim
 
