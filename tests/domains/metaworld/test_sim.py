@@ -93,3 +93,17 @@ def test_the_other_tasks_expert_reaches_its_last_mode(name):
     demo = expert_demo(MetaWorldSim(task), 3)
     modes = demo.true_modes()
     assert demo.success and (np.diff(modes) >= 0).all() and set(modes.tolist()) == set(range(task.num_modes))
+
+
+def test_a_push_release_records_where_its_toggle_began(pick_place):
+    from modeground.manipulation.paths import draw_push_release, release_onset
+
+    sim, demos = pick_place
+    path = path_of(TASK, demos[1])
+    held = np.flatnonzero(path.gripper > 0)
+    start = int(held[0]) + 25  # well inside the hold: the fingers have closed
+    pushed = replay(sim, path, draw_push_release(path, start, ReplayConfig(), np.random.default_rng(0)),
+                    ReplayConfig())
+    p = pushed.attrs["perturbation"]
+    assert p["push_began"] >= start and p["toggle_start"] > p["push_began"]
+    assert release_onset(pushed, 20)[:2] == ("push release", p["toggle_start"])

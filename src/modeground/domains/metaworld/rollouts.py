@@ -72,4 +72,6 @@ def replay(sim, path: Path, perturbation: Perturbation, config: ReplayConfig) ->
         recorder.step(sim.move_action(target, gripper, TRACK_GAIN))
         settle += tracker.done
         held = held + 1 if sim.success else 0
-    return recorder.finish(perturbation=perturbation.to_dict() | {"push_began": tracker.push_began})
+    # where the hand left the path, and where a push+release's toggle began (at the push's peak)
+    return recorder.finish(perturbation=perturbation.to_dict() | {"push_began": tracker.push_began,
+                                                                   "toggle_start": tracker.toggle_start})
