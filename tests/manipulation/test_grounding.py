@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from modeground.errors import InputError
-from modeground.manipulation.grounding import successful_demonstrations, trajectory_set
+from modeground.manipulation.grounding import require_successful, successful_demonstrations, trajectory_set
 from modeground.manipulation.paths import motion_onset, release_onset
 
 CLOSED, OPEN = 1.0, -1.0
@@ -49,3 +49,10 @@ def test_demonstrations_are_the_first_successful_attempts_and_a_failing_demonstr
     assert successful_demonstrations(attempt, 3, "the test") and tried == [0, 1, 2, 3, 4]
     with pytest.raises(InputError, match="the test's expert succeeded 0 times in 6 attempts"):
         successful_demonstrations(lambda a: Episode(success=False), 2, "the test's expert")
+
+
+def test_demonstrations_from_a_file_must_all_have_succeeded():
+    demos = [Episode(success=True), Episode(success=False)]
+    assert require_successful(demos[:1], "demos.hdf5") == demos[:1]
+    with pytest.raises(InputError, match="data/demo_1 is marked failed"):
+        require_successful(demos, "demos.hdf5")

@@ -76,6 +76,14 @@ def successful_demonstrations(attempt: Callable[[int], object], count: int, who:
     return demos
 
 
+def require_successful(demos: list, path) -> list:
+    """``demos`` read from the file ``path``, refused with the first one marked failed."""
+    failed = [i for i, d in enumerate(demos) if not d.success]
+    if failed:
+        raise InputError(f"data/demo_{failed[0]} is marked failed; demonstrations must all succeed", str(path))
+    return demos
+
+
 def aim_by_uncertainty(paths: list, demos: TrajectorySet, uncertainty: Callable, table_z: float,
                        config) -> Callable:
     """Active sampling for an arm domain: uniform replays of ``paths`` drawn ``UNCERTAIN_POOL``

@@ -19,12 +19,12 @@ from modeground.domain import Domain, Feature, GroundTruth
 from modeground.domains.metaworld.episode import Episode, load_episodes, save_episodes
 from modeground.domains.metaworld.rollouts import GRIPPER_TRAVEL_STEPS
 from modeground.domains.metaworld.tasks import MetaWorldTask, get_task
-from modeground.errors import InputError
 from modeground.grounding.train import TrainConfig
 from modeground.manipulation.grounding import (
     ABLATIONS,
     aim_by_uncertainty,
     manipulation_train_config,
+    require_successful,
     successful_demonstrations,
     trajectory_set,
 )
@@ -125,11 +125,7 @@ class MetaWorldDomain(Domain):
 
     def load_demonstrations(self, path: Path) -> list[Episode]:
         """A file of episodes as this domain saves them (a run's ``demos.hdf5``)."""
-        demos = self.load_records(path)
-        failed = [i for i, d in enumerate(demos) if not d.success]
-        if failed:
-            raise InputError(f"data/demo_{failed[0]} is marked failed; demonstrations must all succeed", str(path))
-        return demos
+        return require_successful(self.load_records(path), path)
 
     # --- replays ------------------------------------------------------------------------
 

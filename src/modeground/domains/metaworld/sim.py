@@ -19,7 +19,6 @@ from modeground.errors import InputError
 
 OBJECT_SLOTS = (slice(4, 7), slice(11, 14))  # the observation's first and second object positions
 HAND, GRIPPER, GOAL = slice(0, 3), 3, slice(36, 39)
-P_GAIN = 10.0  # the expert policies' own gain: action = gain * (target - hand), clipped to [-1, 1]
 
 
 def import_metaworld():
@@ -91,6 +90,7 @@ class MetaWorldSim:
         """``(K-1,) bool``: the ground truth's events now (:func:`.modes.events`)."""
         return events(self.env, self.task)
 
-    def move_action(self, target: np.ndarray, gripper: float, gain: float = P_GAIN) -> np.ndarray:
-        """``(4,)`` the action that moves the hand toward ``target`` with ``gain``, as the experts do."""
+    def move_action(self, target: np.ndarray, gripper: float, gain: float) -> np.ndarray:
+        """``(4,)`` the action that moves the hand toward ``target`` as the experts do:
+        ``gain * (target - hand)``, clipped to [-1, 1] (the experts' own gain is 10)."""
         return np.append(np.clip(gain * (np.asarray(target) - self.obs[HAND]), -1.0, 1.0), gripper)

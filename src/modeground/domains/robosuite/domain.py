@@ -31,6 +31,7 @@ from modeground.manipulation.grounding import (
     ABLATIONS,
     aim_by_uncertainty,
     manipulation_train_config,
+    require_successful,
     successful_demonstrations,
     trajectory_set,
 )
@@ -171,11 +172,7 @@ class RobosuiteDomain(Domain):
     def load_demonstrations(self, path: Path) -> list[Episode]:
         """A robomimic low-dim file (ours, or robomimic's own: features are then recomputed
         from its MuJoCo states)."""
-        demos = load_episodes(self.task, path, self.sim)
-        failed = [i for i, d in enumerate(demos) if not d.success]
-        if failed:
-            raise InputError(f"data/demo_{failed[0]} is marked failed; demonstrations must all succeed", str(path))
-        return demos
+        return require_successful(load_episodes(self.task, path, self.sim), path)
 
     # --- replays ------------------------------------------------------------------------
 
