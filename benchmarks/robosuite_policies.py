@@ -4,12 +4,18 @@
         --out bench/policies.json
     python benchmarks/robosuite_policies.py show --out bench/policies.json
     python benchmarks/robosuite_policies.py steprate --task lift
+    python benchmarks/robosuite_policies.py variants --run RUN --setting perturbed --episodes 20 \
+        --variant '{"method": "bc"}' '{"conditioning": "input"}' --log bench/variants.jsonl
 
 ``table`` runs ``modeground run robosuite --policies`` per task into bench/robosuite_<task>_<seed>/
 (the folder ``benchmarks/manipulation.py table`` makes: a grounding already there is
 reused, the policies are added) and records the ``policies`` block, the wall time and the
 simulator's bare step rate; ``show`` prints the table beside the paper's; ``steprate``
-times bare simulator steps in one process, what rollout throughput is compared with.
+times bare simulator steps in one process, what rollout throughput is compared with;
+``variants`` plays one setting of a ``run robosuite`` folder (its grounding, 100 policy
+demonstrations made once and kept under ``RUN/policies/variants/``, 100 unless told) for policy settings
+that differ from the defaults: each variant is JSON, ``method`` (default glide_bc) and
+fields of ``ActionBCConfig`` (``bc``: of its ``BCConfig``), and prints (and logs) its success, events and seconds.
 """
 
 from __future__ import annotations
@@ -83,6 +89,60 @@ def show(args) -> None:
               f"wall {r['wall_seconds']:.0f} s")
 
 
+def variants(args) -> None:
+    from dataclasses import replace
+
+    from modeground.domains.robosuite.disturbances import draw_episodes
+    from modeground.domains.robosuite.domain import RobosuiteDomain, RobosuiteSettings
+    from modeground.domains.robosuite.policies import (
+        PolicySettings,
+        make_policies,
+        play_cells,
+        policy_demonstrations,
+        summarise_cell,
+    )
+    from modeground.execute import Executor
+    from modeground.grounding.fit import load_grounding
+    from modeground.llm.planner import LLMConfig
+    from modeground.spec import TaskSpec
+
+    config = json.loads((args.run / "config.json").read_text())
+    domain = RobosuiteDomain(RobosuiteSettings.for_task(config["domain_settings"]["task"]))
+    spec = TaskSpec.load(args.run / "spec.json")
+    grounding = load_grounding(args.run / "model", domain.feature_names, spec)
+    seed = int(config["seed"])
+    executor = Executor(args.workers)
+    demos_file = args.run / "policies" / "variants" / f"demos_{args.policy_demos}.hdf5"
+    if demos_file.is_file():
+        demos = domain.load_records(demos_file)
+    else:
+        demos = policy_demonstrations(domain, args.policy_demos, seed, executor)
+        domain.save_records(demos, demos_file)
+    for text in args.variant:
+        variant = json.loads(text)
+        fields = {k: v for k, v in variant.items() if k not in ("method", "bc")}
+        method = variant.get("method", "glide_bc")
+        base = PolicySettings(demos=len(demos), episodes=args.episodes, seeds=args.policy_seeds)
+        bc = replace(base.model.bc, **variant.get("bc", {}))
+        settings = replace(base, model=replace(base.model, bc=bc, **fields))
+        started = time.perf_counter()
+        policies = make_policies(domain, grounding, spec, demos, settings, seed, LLMConfig(), (method,))
+        draws = draw_episodes(seed, settings.episodes, settings.horizon, settings.disturbances)
+        items = [(member, draw) for member in range(settings.seeds) for draw in draws]
+        [(_, _, episodes, _)] = list(play_cells(domain, policies, [(method, args.setting)], settings, grounding,
+                                                spec, items, executor))
+        cell = summarise_cell(episodes, settings.seeds, args.failures)
+        line = {"run": str(args.run), "variant": variant, "demos": len(demos), "setting": args.setting,
+                "episodes": args.episodes, "seeds": args.policy_seeds, "success": cell["success"],
+                "recovery": cell.get("recovery"), "events": cell["events"],
+                "failures": [f["text"] if isinstance(f, dict) else f for f in cell["failures"]],
+                "seconds": round(time.perf_counter() - started, 1)}
+        print(json.dumps(line), flush=True)
+        if args.log:
+            with args.log.open("a") as log:
+                log.write(json.dumps(line) + "\n")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -96,13 +156,23 @@ def main() -> None:
     t.add_argument("--out", type=Path, default=Path("bench/policies.json"))
     s = sub.add_parser("show")
     s.add_argument("--out", type=Path, default=Path("bench/policies.json"))
+    v = sub.add_parser("variants")
+    v.add_argument("--run", type=Path, required=True)
+    v.add_argument("--setting", default="perturbed", choices=["clean", "perturbed", "drop"])
+    v.add_argument("--episodes", type=int, default=20)
+    v.add_argument("--policy-seeds", type=int, default=1)
+    v.add_argument("--policy-demos", type=int, default=100)
+    v.add_argument("--workers", type=int, default=2)
+    v.add_argument("--variant", nargs="+", default=['{"method": "bc"}', "{}"])
+    v.add_argument("--failures", type=int, default=5, help="failure explanations printed per variant")
+    v.add_argument("--log", type=Path)
     r = sub.add_parser("steprate")
     r.add_argument("--task", default="lift")
     args = parser.parse_args()
     if args.command == "steprate":
         print(f"{step_rate(args.task):.1f} steps/s")
     else:
-        {"table": table, "show": show}[args.command](args)
+        {"table": table, "show": show, "variants": variants}[args.command](args)
 
 
 if __name__ == "__main__":

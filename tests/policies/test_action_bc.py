@@ -1,8 +1,11 @@
 """BC on commands and GLiDE+BC: per-mode data with margins, attractors, the monitor's mode."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
+from modeground.errors import InputError
 from modeground.metrics import wilson_interval
 from modeground.policies.action_bc import (
     ActionBC,
@@ -50,11 +53,12 @@ def test_mode_attractors_are_the_mean_last_state_before_the_change_and_the_final
     assert none[0] is None
 
 
-def test_glide_bc_acts_with_each_episodes_mode_and_bc_within_the_command_range():
+@pytest.mark.parametrize("conditioning", ["split", "input"])
+def test_glide_bc_acts_with_each_episodes_mode_and_bc_within_the_command_range(conditioning):
     states, actions = line_demos()
     feasibility = TaskSpec.chain(2).feasibility_matrix()
     space = AttractorSpace(((), ()), (0.0, 0.0), (0,))
-    glide = ModeActionBC(by_x, feasibility, states, actions, space, [0], FAST)
+    glide = ModeActionBC(by_x, feasibility, states, actions, space, [0], replace(FAST, conditioning=conditioning))
     bc = ActionBC(states, actions, [0], FAST)
     probe = np.array([[0.2, 0.15], [0.8, 0.15]], np.float32)
     glide.reset(np.array([0, 0]), probe)
@@ -64,6 +68,23 @@ def test_glide_bc_acts_with_each_episodes_mode_and_bc_within_the_command_range()
     assert [glide.mode(0), glide.mode(1)] == [0, 1]
     bc.reset(np.array([0]), probe[:1])
     assert np.abs(bc.act(np.array([0]), probe[:1])).max() <= 1.0
+
+
+def test_input_conditioning_is_one_network_that_reads_the_mode():
+    states, actions = line_demos()
+    feasibility = TaskSpec.chain(2).feasibility_matrix()
+    space = AttractorSpace(((), ()), (0.0, 0.0), (0,))
+    glide = ModeActionBC(by_x, feasibility, states, actions, space, [0, 1], replace(FAST, conditioning="input"))
+    assert glide.model.weights[0].shape[0] == 2  # one regressor per training seed, not per (seed, mode)
+    at_boundary = np.array([[0.5, 0.15], [0.5, 0.15]], np.float32)
+    np.testing.assert_array_equal(glide.with_mode(at_boundary, np.array([0, 1]))[:, 2:], [[1, 0], [0, 1]])
+    told = glide.model.predict(glide.with_mode(at_boundary, np.array([0, 1])), np.zeros(2, int))
+    assert told[0, 1] > 0.5 and told[1, 1] < -0.5  # the same state, the mode's own command
+
+
+def test_an_unknown_conditioning_is_refused():
+    with pytest.raises(InputError, match="conditioning"):
+        ActionBCConfig(conditioning="mixture")
 
 
 def test_the_attractor_nudges_the_position_command_toward_the_modes_point():

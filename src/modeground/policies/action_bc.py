@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from modeground.errors import InputError
 from modeground.policies.bc import BCConfig, fit_mode_regressors, fit_regressors, mode_datasets
 from modeground.policies.monitor import ModeMonitor
 
@@ -35,13 +36,24 @@ class AttractorSpace:
     action_columns: tuple[int, ...]
 
 
+CONDITIONINGS = ("split", "input")
+
+
 @dataclass(frozen=True)
 class ActionBCConfig:
     bc: BCConfig = field(default_factory=lambda: BCConfig(hidden=(256, 256), epochs=100, lr=1e-3, batch_size=256))
     attractor_weight: float = 0.1  # the coefficient of the attractor's gradient, in action units
     temperature: float = 1.0       # T of exp(||x - a|| / T), in the point's units (metres)
     patience: int = 3              # steps a return to an earlier mode must hold before the plan is asked
-    margin: int = 10               # steps of the neighbouring modes each mode's BC also learns from
+    margin: int = 10               # steps of the neighbouring modes each mode's BC also learns from (split)
+    # "split": one network per mode on that mode's steps and the margin's, the paper's per-mode BC;
+    # "input": one network on every step with the step's mode, one-hot, as an input
+    conditioning: str = "split"
+
+    def __post_init__(self) -> None:
+        if self.conditioning not in CONDITIONINGS:
+            raise InputError(f"option '--conditioning' is {self.conditioning!r}; expected one of "
+                             f"{', '.join(CONDITIONINGS)}")
 
 
 def action_pairs(states: list[np.ndarray], actions: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -103,8 +115,10 @@ def mode_attractors(states: list[np.ndarray], modes: list[np.ndarray],
 
 
 class ModeActionBC:
-    """One BC regressor per (training seed, mode), trained on the demonstration steps the
-    classifier puts in that mode; at run time each episode's monitor picks the mode.
+    """Per training seed, one BC regressor per mode, trained on the demonstration steps the
+    classifier puts in that mode and within ``margin`` steps of it (``conditioning="split"``),
+    or one regressor on every step that reads the step's mode as an input (``"input"``); at
+    run time each episode's monitor picks the mode.
 
     ``predict(states: (..., D)) -> (...)`` is the classifier, ``resume`` the replanner the
     monitors ask after a setback (None: resume where the classifier says)."""
@@ -119,8 +133,12 @@ class ModeActionBC:
         demo_modes = [predict(s) for s in states]
         x, y = action_pairs(states, actions)
         step_modes = np.concatenate(demo_modes)
-        near = np.concatenate([near_modes(m, self.num_modes, config.margin) for m in demo_modes])
-        self.model = fit_mode_regressors(mode_datasets(x, y, near), seeds, config.bc, shared_inputs=x)
+        if config.conditioning == "input":
+            inputs = self.with_mode(x, step_modes)
+            self.model = fit_regressors([inputs] * len(seeds), [y] * len(seeds), config.bc, seeds)
+        else:
+            near = np.concatenate([near_modes(m, self.num_modes, config.margin) for m in demo_modes])
+            self.model = fit_mode_regressors(mode_datasets(x, y, near), seeds, config.bc, shared_inputs=x)
         self.attractors = mode_attractors(states, demo_modes, space)
         self.demo_steps = [int((step_modes == k).sum()) for k in range(self.num_modes)]
 
@@ -134,10 +152,17 @@ class ModeActionBC:
         modes = np.array([self.monitors[e].update(int(self.steps[e]), p, s)
                           for e, p, s in zip(index, predicted, states)], dtype=np.int64)
         self.steps[index] += 1
-        actions = self.model.predict(states, self.members[index] * self.num_modes + modes)
+        if self.config.conditioning == "input":
+            actions = self.model.predict(self.with_mode(states, modes), self.members[index])
+        else:
+            actions = self.model.predict(states, self.members[index] * self.num_modes + modes)
         for row, mode in enumerate(modes):
             actions[row, list(self.space.action_columns)] -= self.attractor_push(states[row], mode)
         return np.clip(actions, -1.0, 1.0)
+
+    def with_mode(self, states: np.ndarray, modes: np.ndarray) -> np.ndarray:
+        """``states: (N, D)``, ``modes: (N,)`` -> ``(N, D + K) float32``, the mode appended one-hot."""
+        return np.concatenate([states, np.eye(self.num_modes, dtype=np.float32)[modes]], axis=1).astype(np.float32)
 
     def attractor_push(self, state: np.ndarray, mode: int) -> np.ndarray:
         """``weight * d/dx exp(||p - a|| / T)`` with respect to the action's position command

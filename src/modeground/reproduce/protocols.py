@@ -114,7 +114,7 @@ def _robosuite_maker(task: str, seed: int, quick: bool, paper: bool = False):
         from modeground.domains.robosuite.policies import PolicySettings
 
         push = 0 if paper else None
-        policy = PolicySettings(demos=10, episodes=4, seeds=1, horizon=150) if quick else PolicySettings()
+        policy = PolicySettings.for_task(task, **(dict(demos=10, episodes=4, seeds=1, horizon=150) if quick else {}))
         settings = RobosuiteSettings.for_task(task, push_releases=push, policies=seed == 0 and not paper,
                                               policy=policy)
         config = RobosuiteDomain.run_config(task, seed, push_releases=push)

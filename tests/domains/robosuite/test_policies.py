@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from modeground.domains.robosuite.disturbances import DisturbanceConfig, EpisodeDraw, draw_episode
-from modeground.domains.robosuite.policies import Observer, attractor_space, summarise_cell
+from modeground.domains.robosuite.policies import Observer, PolicySettings, attractor_space, summarise_cell
 from modeground.domains.robosuite.tasks import TASKS
 from modeground.policies.action_bc import ActionBC, ActionBCConfig, ModeActionBC
 from modeground.policies.bc import BCConfig
@@ -164,3 +164,10 @@ def test_the_rollout_command_plays_a_run_folders_policy_and_writes_its_video(lif
     assert (tmp_path / "ep.mp4").stat().st_size > 0
     missing = CliRunner().invoke(app, ["rollout", "robosuite", "--run", str(tmp_path)])
     assert missing.exit_code == 2 and "no config.json here" in missing.output
+
+
+def test_policy_settings_take_the_tasks_conditioning_unless_told():
+    assert PolicySettings.for_task("lift").model.conditioning == "input"
+    assert PolicySettings.for_task("can").model.conditioning == "split"
+    told = PolicySettings.for_task("lift", "split", episodes=7)
+    assert (told.model.conditioning, told.episodes) == ("split", 7)

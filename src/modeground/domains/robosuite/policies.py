@@ -16,13 +16,14 @@ from __future__ import annotations
 import hashlib
 import json
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from modeground.domains.robosuite.disturbances import SETTINGS, DisturbanceConfig, EpisodeDraw, draw_episodes
 from modeground.domains.robosuite.rollout import EpisodeRecord, explain, run_episode
+from modeground.domains.robosuite.tasks import get_task
 from modeground.errors import InputError
 from modeground.execute import Executor, chunks
 from modeground.io import json_form, read_json, write_json_atomic
@@ -58,6 +59,14 @@ class PolicySettings:
     def __post_init__(self) -> None:
         if self.attractors not in ATTRACTORS:
             raise InputError(f"option '--attractors' is {self.attractors!r}; expected one of {', '.join(ATTRACTORS)}")
+
+    @classmethod
+    def for_task(cls, task: str, conditioning: str | None = None, **fields) -> PolicySettings:
+        """The settings for ``task``: GLiDE+BC reads the mode as ``conditioning`` says, by
+        default as the task does (``ManipulationTask.policy_conditioning``)."""
+        model = fields.pop("model", ActionBCConfig())
+        chosen = conditioning or get_task(task).policy_conditioning
+        return cls(model=replace(model, conditioning=chosen), **fields)
 
 
 def attractor_space(task, feature_names: tuple[str, ...], goals: tuple[str, ...], kind: str) -> AttractorSpace:

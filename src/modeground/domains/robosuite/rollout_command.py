@@ -4,6 +4,7 @@ the episodes in the pool and, for one, write a video."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 from modeground.domains.robosuite.disturbances import SETTINGS, draw_episodes
@@ -17,6 +18,7 @@ from modeground.domains.robosuite.policies import (
     render_episode,
     summarise_cell,
 )
+from modeground.domains.robosuite.tasks import get_task
 from modeground.errors import InputError
 from modeground.execute import Executor
 from modeground.grounding.fit import load_grounding
@@ -26,7 +28,8 @@ from modeground.spec import TaskSpec
 
 
 def rollout_run(run: Path, method: str, setting: str, settings: PolicySettings, executor: Executor,
-                video: Path | None = None, video_episode: int = 0) -> dict:
+                video: Path | None = None, video_episode: int = 0, conditioning: str | None = None) -> dict:
+    """``settings`` with GLiDE+BC's ``conditioning`` (default: the run's task's)."""
     if method not in METHODS:
         raise InputError(f"option '--policy' is {method!r}; expected one of {', '.join(METHODS)}")
     if setting not in SETTINGS:
@@ -45,7 +48,10 @@ def rollout_run(run: Path, method: str, setting: str, settings: PolicySettings, 
         raise InputError(f"this run's grounding reads {observations}s, and the policies' mode monitor reads a state "
                          "classifier at run time; roll out a 'run robosuite --observations state' folder",
                          str(config_path))
-    domain = RobosuiteDomain(RobosuiteSettings.for_task(config["domain_settings"]["task"]))
+    task = config["domain_settings"]["task"]
+    domain = RobosuiteDomain(RobosuiteSettings.for_task(task))
+    settings = replace(settings, model=replace(settings.model,
+                                               conditioning=conditioning or get_task(task).policy_conditioning))
     spec = TaskSpec.load(Path(run) / "spec.json")
     grounding = load_grounding(Path(run) / "model", domain.feature_names, spec)
     seed = int(config["seed"])

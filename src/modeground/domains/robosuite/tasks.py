@@ -18,7 +18,11 @@ class ManipulationTask:
     holds the object but the hand and the bin or table, and they shift the grounding
     (history/manipulation-measurements.md, "Push releases on by default for Square").
     ``drop_lift``: how far the held object is lifted when the drop experiment lets it go
-    (Lift's: below its success height, 4 cm over the table)."""
+    (Lift's: below its success height, 4 cm over the table). ``policy_conditioning``: how
+    GLiDE+BC's policy reads the mode by default (``ActionBCConfig.conditioning``), chosen on
+    development seed 100 (docs/robosuite.md): one network with the mode as an input on
+    Lift, one network per mode on Can; Square, where no policy succeeds yet, keeps the
+    paper's per-mode networks."""
 
     name: str
     env_name: str
@@ -28,6 +32,7 @@ class ManipulationTask:
     target: str | None = None
     push_releases: int = 0
     drop_lift: float = 0.05
+    policy_conditioning: str = "split"
 
     @property
     def features(self) -> tuple[tuple[str, int], ...]:
@@ -45,7 +50,8 @@ class ManipulationTask:
 
 
 TASKS = {
-    "lift": ManipulationTask("lift", "Lift", "lift the cube from the table", "cube", 3, drop_lift=0.01),
+    "lift": ManipulationTask("lift", "Lift", "lift the cube from the table", "cube", 3, drop_lift=0.01,
+                             policy_conditioning="input"),
     "can": ManipulationTask("can", "PickPlaceCan", "move the can from tray 1 to tray 2", "can", 3, drop_lift=0.10),
     "square": ManipulationTask("square", "NutAssemblySquare", "fit the square nut onto the square peg",
                                "nut", 4, target="peg", push_releases=8),
