@@ -12,10 +12,11 @@
 reused, the policies are added) and records the ``policies`` block, the wall time and the
 simulator's bare step rate; ``show`` prints the table beside the paper's; ``steprate``
 times bare simulator steps in one process, what rollout throughput is compared with;
-``variants`` plays one setting of a ``run robosuite`` folder (its grounding, 100 policy
-demonstrations made once and kept under ``RUN/policies/variants/``, 100 unless told) for policy settings
-that differ from the defaults: each variant is JSON, ``method`` (default glide_bc) and
-fields of ``ActionBCConfig`` (``bc``: of its ``BCConfig``), and prints (and logs) its success, events and seconds.
+``variants`` plays one setting of a ``run robosuite`` folder (its grounding, and
+``--policy-demos`` policy demonstrations made once and kept under ``RUN/policies/variants/``)
+for policy settings other than the defaults: each variant is JSON, ``method`` (default
+glide_bc) and fields of ``ActionBCConfig`` (``bc``: of its ``BCConfig``), and prints (and
+logs) its success, events, failures and seconds.
 """
 
 from __future__ import annotations
