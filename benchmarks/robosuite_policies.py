@@ -93,32 +93,23 @@ def show(args) -> None:
 def variants(args) -> None:
     from dataclasses import replace
 
-    from modeground.domains.robosuite.disturbances import draw_episodes
-    from modeground.domains.robosuite.domain import RobosuiteDomain, RobosuiteSettings
     from modeground.domains.robosuite.policies import (
         PolicySettings,
         make_policies,
-        play_cells,
         policy_demonstrations,
         summarise_cell,
     )
+    from modeground.domains.robosuite.rollout_command import play_cell, read_policy_run
     from modeground.execute import Executor
-    from modeground.grounding.fit import load_grounding
-    from modeground.llm.planner import LLMConfig
-    from modeground.spec import TaskSpec
 
-    config = json.loads((args.run / "config.json").read_text())
-    domain = RobosuiteDomain(RobosuiteSettings.for_task(config["domain_settings"]["task"]))
-    spec = TaskSpec.load(args.run / "spec.json")
-    grounding = load_grounding(args.run / "model", domain.feature_names, spec)
-    seed = int(config["seed"])
+    run = read_policy_run(args.run)
     executor = Executor(args.workers)
     demos_file = args.run / "policies" / "variants" / f"demos_{args.policy_demos}.hdf5"
     if demos_file.is_file():
-        demos = domain.load_records(demos_file)
+        demos = run.domain.load_records(demos_file)
     else:
-        demos = policy_demonstrations(domain, args.policy_demos, seed, executor)
-        domain.save_records(demos, demos_file)
+        demos = policy_demonstrations(run.domain, args.policy_demos, run.seed, executor)
+        run.domain.save_records(demos, demos_file)
     for text in args.variant:
         variant = json.loads(text)
         fields = {k: v for k, v in variant.items() if k not in ("method", "bc")}
@@ -127,16 +118,13 @@ def variants(args) -> None:
         bc = replace(base.model.bc, **variant.get("bc", {}))
         settings = replace(base, model=replace(base.model, bc=bc, **fields))
         started = time.perf_counter()
-        policies = make_policies(domain, grounding, spec, demos, settings, seed, LLMConfig(), (method,))
-        draws = draw_episodes(seed, settings.episodes, settings.horizon, settings.disturbances)
-        items = [(member, draw) for member in range(settings.seeds) for draw in draws]
-        [(_, _, episodes, _)] = list(play_cells(domain, policies, [(method, args.setting)], settings, grounding,
-                                                spec, items, executor))
+        policies = make_policies(run.domain, run.grounding, run.spec, demos, settings, run.seed, run.llm, (method,))
+        episodes, _ = play_cell(run, policies, method, args.setting, settings, executor)
         cell = summarise_cell(episodes, settings.seeds, args.failures)
         line = {"run": str(args.run), "variant": variant, "demos": len(demos), "setting": args.setting,
                 "episodes": args.episodes, "seeds": args.policy_seeds, "success": cell["success"],
                 "recovery": cell.get("recovery"), "events": cell["events"],
-                "failures": [f["text"] if isinstance(f, dict) else f for f in cell["failures"]],
+                "failures": [f["text"] for f in cell["failures"]],
                 "seconds": round(time.perf_counter() - started, 1)}
         print(json.dumps(line), flush=True)
         if args.log:

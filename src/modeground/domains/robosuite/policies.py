@@ -62,11 +62,14 @@ class PolicySettings:
 
     @classmethod
     def for_task(cls, task: str, conditioning: str | None = None, **fields) -> PolicySettings:
-        """The settings for ``task``: GLiDE+BC reads the mode as ``conditioning`` says, by
-        default as the task does (``ManipulationTask.policy_conditioning``)."""
-        model = fields.pop("model", ActionBCConfig())
+        """The settings ``fields`` for ``task`` (:meth:`conditioned`)."""
+        return cls(**fields).conditioned(task, conditioning)
+
+    def conditioned(self, task: str, conditioning: str | None = None) -> PolicySettings:
+        """These settings with GLiDE+BC reading the mode as ``conditioning`` says, by default
+        as ``task`` does (``ManipulationTask.policy_conditioning``)."""
         chosen = conditioning or get_task(task).policy_conditioning
-        return cls(model=replace(model, conditioning=chosen), **fields)
+        return replace(self, model=replace(self.model, conditioning=chosen))
 
 
 def attractor_space(task, feature_names: tuple[str, ...], goals: tuple[str, ...], kind: str) -> AttractorSpace:

@@ -4,7 +4,7 @@ the episodes in the pool and, for one, write a video."""
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass
 from pathlib import Path
 
 from modeground.domains.robosuite.disturbances import SETTINGS, draw_episodes
@@ -18,24 +18,30 @@ from modeground.domains.robosuite.policies import (
     render_episode,
     summarise_cell,
 )
-from modeground.domains.robosuite.tasks import get_task
 from modeground.errors import InputError
 from modeground.execute import Executor
-from modeground.grounding.fit import load_grounding
+from modeground.grounding.fit import Grounding, load_grounding
 from modeground.io import read_json
 from modeground.llm.planner import LLMConfig
 from modeground.spec import TaskSpec
 
 
-def rollout_run(run: Path, method: str, setting: str, settings: PolicySettings, executor: Executor,
-                video: Path | None = None, video_episode: int = 0, conditioning: str | None = None) -> dict:
-    """``settings`` with GLiDE+BC's ``conditioning`` (default: the run's task's)."""
-    if method not in METHODS:
-        raise InputError(f"option '--policy' is {method!r}; expected one of {', '.join(METHODS)}")
-    if setting not in SETTINGS:
-        raise InputError(f"option '--setting' is {setting!r}; expected one of {', '.join(SETTINGS)}")
-    if video is not None and not 0 <= video_episode < settings.episodes:
-        raise InputError(f"option '--video-episode' is {video_episode}; expected 0..{settings.episodes - 1}")
+@dataclass(frozen=True)
+class PolicyRun:
+    """What a ``run robosuite`` folder gives the policies: its task, the domain, the plan,
+    the learned grounding, the run's seed and LLM settings."""
+
+    folder: Path
+    task: str
+    domain: RobosuiteDomain
+    spec: TaskSpec
+    grounding: Grounding
+    seed: int
+    llm: LLMConfig
+
+
+def read_policy_run(run: Path) -> PolicyRun:
+    """A ``run robosuite --observations state`` folder, or a clear error naming what is wrong."""
     config_path = Path(run) / "config.json"
     if not config_path.is_file():
         raise InputError("no config.json here; expected a folder written by 'modeground run robosuite'", str(run))
@@ -50,23 +56,44 @@ def rollout_run(run: Path, method: str, setting: str, settings: PolicySettings, 
                          str(config_path))
     task = config["domain_settings"]["task"]
     domain = RobosuiteDomain(RobosuiteSettings.for_task(task))
-    settings = replace(settings, model=replace(settings.model,
-                                               conditioning=conditioning or get_task(task).policy_conditioning))
     spec = TaskSpec.load(Path(run) / "spec.json")
     grounding = load_grounding(Path(run) / "model", domain.feature_names, spec)
-    seed = int(config["seed"])
-    demos = _policy_demos(domain, Path(run), settings, seed, executor)
     llm = LLMConfig(**config["llm"]) if isinstance(config.get("llm"), dict) else LLMConfig()
-    policies = make_policies(domain, grounding, spec, demos, settings, seed, llm, (method,))
-    draws = draw_episodes(seed, settings.episodes, settings.horizon, settings.disturbances)
+    return PolicyRun(Path(run), task, domain, spec, grounding, int(config["seed"]), llm)
+
+
+def play_cell(run: PolicyRun, policies: dict, method: str, setting: str, settings: PolicySettings,
+              executor: Executor) -> tuple[list[dict], list]:
+    """``settings.episodes`` x ``settings.seeds`` episodes of ``method`` under ``setting`` in
+    the pool: their summaries, and the episode draws they played."""
+    draws = draw_episodes(run.seed, settings.episodes, settings.horizon, settings.disturbances)
     items = [(member, draw) for member in range(settings.seeds) for draw in draws]
-    [(_, _, episodes, _)] = list(play_cells(domain, policies, [(method, setting)], settings, grounding, spec, items,
-                                            executor))
+    [(_, _, episodes, _)] = list(play_cells(run.domain, policies, [(method, setting)], settings, run.grounding,
+                                            run.spec, items, executor))
+    return episodes, draws
+
+
+def rollout_run(run: Path, method: str, setting: str, settings: PolicySettings, executor: Executor,
+                video: Path | None = None, video_episode: int = 0, conditioning: str | None = None) -> dict:
+    """``settings`` with GLiDE+BC's ``conditioning`` (default: the run's task's)."""
+    if method not in METHODS:
+        raise InputError(f"option '--policy' is {method!r}; expected one of {', '.join(METHODS)}")
+    if setting not in SETTINGS:
+        raise InputError(f"option '--setting' is {setting!r}; expected one of {', '.join(SETTINGS)}")
+    if video is not None and not 0 <= video_episode < settings.episodes:
+        raise InputError(f"option '--video-episode' is {video_episode}; expected 0..{settings.episodes - 1}")
+    folder = read_policy_run(run)
+    settings = settings.conditioned(folder.task, conditioning)
+    demos = _policy_demos(folder.domain, folder.folder, settings, folder.seed, executor)
+    policies = make_policies(folder.domain, folder.grounding, folder.spec, demos, settings, folder.seed, folder.llm,
+                             (method,))
+    episodes, draws = play_cell(folder, policies, method, setting, settings, executor)
     report = {"policy": method, "setting": setting, "episodes": settings.episodes, "seeds": settings.seeds,
-              "seed": seed, **summarise_cell(episodes, settings.seeds, settings.failures_kept),
+              "seed": folder.seed, **summarise_cell(episodes, settings.seeds, settings.failures_kept),
               "episode_results": episodes}
     if video is not None:
-        render_episode(domain, policies[method], method, setting, settings, grounding, draws[video_episode], 0, video)
+        render_episode(folder.domain, policies[method], method, setting, settings, folder.grounding,
+                       draws[video_episode], 0, video)
         report["video"] = str(video)
     return report
 
