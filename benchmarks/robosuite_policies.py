@@ -15,8 +15,9 @@ times bare simulator steps in one process, what rollout throughput is compared w
 ``variants`` plays one setting of a ``run robosuite`` folder (its grounding, and
 ``--policy-demos`` policy demonstrations made once and kept under ``RUN/policies/variants/``)
 for policy settings other than the defaults: each variant is JSON, ``method`` (default
-glide_bc) and fields of ``ActionBCConfig`` (``bc``: of its ``BCConfig``), and prints (and
-logs) its success, events, failures and seconds.
+glide_bc) and fields of ``ActionBCConfig`` (``bc``: of its ``BCConfig``), set over
+``ActionBCConfig``'s own defaults (split, chunk 1: the paper's form), not the task's, and
+prints (and logs) its success, events, failures and seconds.
 """
 
 from __future__ import annotations

@@ -192,6 +192,7 @@ def test_bad_inputs_exit_2_and_write_nothing(tmp_path):
         ("run", "nav", "--modes", 1),
         ("run", "robosuite", "--task", "lift", "--replays", 0),
         ("run", "robosuite", "--task", "lift", "--policies", "--conditioning", "mixture"),
+        ("run", "robosuite", "--task", "lift", "--policies", "--chunk", 0),
         ("run", "nav", "--modes", 3, "--ablations", "no_such_ablation"),
         ("run", "nav", "--modes", 3, "--demos-file", one_class),
         ("train", "--task", good_task, "--data", _states_of_width(tmp_path, 1)),

@@ -21,6 +21,7 @@ import numpy as np
 
 from modeground.errors import InputError
 from modeground.policies.bc import BCConfig, fit_mode_regressors, fit_regressors, mode_datasets
+from modeground.policies.chunking import ChunkEnsemble, action_chunks
 from modeground.policies.monitor import ModeMonitor
 
 
@@ -49,16 +50,42 @@ class ActionBCConfig:
     # "split": one network per mode on that mode's steps and the margin's, the paper's per-mode BC;
     # "input": one network on every step with the step's mode, one-hot, as an input
     conditioning: str = "split"
+    # commands predicted per step (chunking.py); 1: the next command only, the paper's BC
+    chunk: int = 1
+    chunk_decay: float = 0.0       # weight exp(-decay * age) of an older chunk's say on this step
 
     def __post_init__(self) -> None:
         if self.conditioning not in CONDITIONINGS:
             raise InputError(f"option '--conditioning' is {self.conditioning!r}; expected one of "
                              f"{', '.join(CONDITIONINGS)}")
+        if self.chunk < 1:
+            raise InputError(f"option '--chunk' is {self.chunk}; expected at least 1 (commands predicted per step)")
 
 
-def action_pairs(states: list[np.ndarray], actions: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """Demonstrations ``states[i]: (T_i, D)``, ``actions[i]: (T_i, A)`` -> ``(N, D)``, ``(N, A)``."""
-    return np.concatenate(states).astype(np.float32), np.concatenate(actions).astype(np.float32)
+def action_pairs(states: list[np.ndarray], actions: list[np.ndarray], chunk: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Demonstrations ``states[i]: (T_i, D)``, ``actions[i]: (T_i, A)`` -> ``(N, D)``,
+    ``(N, chunk * A)``: each step's next ``chunk`` actions."""
+    targets = [action_chunks(np.asarray(a), chunk) for a in actions]
+    return np.concatenate(states).astype(np.float32), np.concatenate(targets).astype(np.float32)
+
+
+class CommandPlayer:
+    """What turns a regressor's output into this step's command: the output itself, or
+    with ``config.chunk`` > 1 the ensemble of the chunks predicted so far."""
+
+    def __init__(self, config: ActionBCConfig, action_dim: int):
+        self.config, self.action_dim = config, action_dim
+
+    def reset(self, episodes: int) -> None:
+        self.ensemble = (ChunkEnsemble(episodes, self.config.chunk, self.action_dim, self.config.chunk_decay)
+                         if self.config.chunk > 1 else None)
+
+    def play(self, index: np.ndarray, outputs: np.ndarray) -> np.ndarray:
+        return outputs if self.ensemble is None else self.ensemble.play(index, outputs)
+
+    def clear(self, episode: int) -> None:
+        if self.ensemble is not None:
+            self.ensemble.clear(episode)
 
 
 class ActionBC:
@@ -68,14 +95,16 @@ class ActionBC:
 
     def __init__(self, states: list[np.ndarray], actions: list[np.ndarray], seeds: list[int],
                  config: ActionBCConfig = ActionBCConfig()):
-        x, y = action_pairs(states, actions)
+        x, y = action_pairs(states, actions, config.chunk)
         self.model = fit_regressors([x] * len(seeds), [y] * len(seeds), config.bc, seeds)
+        self.player = CommandPlayer(config, actions[0].shape[1])
 
     def reset(self, members: np.ndarray, states: np.ndarray) -> None:
         self.members = members
+        self.player.reset(len(members))
 
     def act(self, index: np.ndarray, states: np.ndarray) -> np.ndarray:
-        return np.clip(self.model.predict(states, self.members[index]), -1.0, 1.0)
+        return np.clip(self.player.play(index, self.model.predict(states, self.members[index])), -1.0, 1.0)
 
     def events(self, episode: int) -> list:
         return []
@@ -131,7 +160,7 @@ class ModeActionBC:
         self.resume = resume
         self.num_modes = len(feasibility)
         demo_modes = [predict(s) for s in states]
-        x, y = action_pairs(states, actions)
+        x, y = action_pairs(states, actions, config.chunk)
         step_modes = np.concatenate(demo_modes)
         if config.conditioning == "input":
             inputs = self.with_mode(x, step_modes)
@@ -141,21 +170,27 @@ class ModeActionBC:
             self.model = fit_mode_regressors(mode_datasets(x, y, near), seeds, config.bc, shared_inputs=x)
         self.attractors = mode_attractors(states, demo_modes, space)
         self.demo_steps = [int((step_modes == k).sum()) for k in range(self.num_modes)]
+        self.player = CommandPlayer(config, actions[0].shape[1])
 
     def reset(self, members: np.ndarray, states: np.ndarray) -> None:
         self.members = members
+        self.player.reset(len(members))
         self.monitors = [ModeMonitor(self.feasibility, self.resume, self.config.patience) for _ in members]
         self.steps = np.zeros(len(members), dtype=np.int64)
 
     def act(self, index: np.ndarray, states: np.ndarray) -> np.ndarray:
         predicted = self.predict(states)
+        before = np.array([self.monitors[e].mode for e in index])
         modes = np.array([self.monitors[e].update(int(self.steps[e]), p, s)
                           for e, p, s in zip(index, predicted, states)], dtype=np.int64)
         self.steps[index] += 1
+        for e in index[modes != before]:  # a new mode's policy does not finish the last one's chunks
+            self.player.clear(e)
         if self.config.conditioning == "input":
-            actions = self.model.predict(self.with_mode(states, modes), self.members[index])
+            outputs = self.model.predict(self.with_mode(states, modes), self.members[index])
         else:
-            actions = self.model.predict(states, self.members[index] * self.num_modes + modes)
+            outputs = self.model.predict(states, self.members[index] * self.num_modes + modes)
+        actions = self.player.play(index, outputs)
         for row, mode in enumerate(modes):
             actions[row, list(self.space.action_columns)] -= self.attractor_push(states[row], mode)
         return np.clip(actions, -1.0, 1.0)

@@ -25,8 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from modeground.policies.clearance import ClearanceMaps
-from modeground.policies.mode_bc import pseudo_attractors, unit_toward
 from modeground.policies.guard import forward_steps, guard_steps
+from modeground.policies.mode_bc import pseudo_attractors, unit_toward
 from modeground.policies.monitor import track_modes
 from modeground.policies.space import StepSpace
 

@@ -166,8 +166,9 @@ def test_the_rollout_command_plays_a_run_folders_policy_and_writes_its_video(lif
     assert missing.exit_code == 2 and "no config.json here" in missing.output
 
 
-def test_policy_settings_take_the_tasks_conditioning_unless_told():
-    assert PolicySettings.for_task("lift").model.conditioning == "input"
-    assert PolicySettings.for_task("can").model.conditioning == "split"
-    told = PolicySettings.for_task("lift", "split", episodes=7)
-    assert (told.model.conditioning, told.episodes) == ("split", 7)
+def test_policy_settings_take_the_tasks_conditioning_and_chunk_unless_told():
+    lift, can = PolicySettings.for_task("lift").model, PolicySettings.for_task("can").model
+    assert (lift.conditioning, lift.chunk) == ("input", 1)
+    assert (can.conditioning, can.chunk) == ("split", 5)
+    told = PolicySettings.for_task("can", "input", 1, episodes=7)
+    assert (told.model.conditioning, told.model.chunk, told.episodes) == ("input", 1, 7)

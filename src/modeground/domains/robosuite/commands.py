@@ -40,6 +40,9 @@ POLICY = PolicySettings()
 CONDITIONING_OPTION = typer.Option(None, help="how GLiDE+BC's policy reads the mode: 'input' (one network, the mode "
                                    "one-hot beside the features) or 'split' (one network per mode on that mode's "
                                    "steps, the paper's per-mode BC); default: the task's (input on lift, else split)")
+CHUNK_OPTION = typer.Option(None, min=1, help="commands both policies predict per step, played as the mean of the "
+                            "overlapping predictions; 1: the next command only (the paper's); default: the task's "
+                            "(5 on can and square, 1 on lift)")
 
 
 def register(run_app: typer.Typer, rollout_app: typer.Typer) -> None:
@@ -72,7 +75,7 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
                   attractors: str = typer.Option(POLICY.attractors, help="GLiDE+BC's attractors: 'goal' (at the "
                                                  "plan's goal feature of each mode) or 'eef' (the authors')"),
                   replan: bool = typer.Option(True, help="on a setback, ask the LLM which mode to resume"),
-                  conditioning: Optional[str] = CONDITIONING_OPTION,
+                  conditioning: Optional[str] = CONDITIONING_OPTION, chunk: Optional[int] = CHUNK_OPTION,
                   observations: str = typer.Option("state", help="what the grounding classifier reads: state "
                                                    "(the features), image (agentview and eye-in-hand images) or "
                                                    "mask (the object's mask in the eye-in-hand view), the last two "
@@ -96,8 +99,8 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
     with user_errors():
         if budget is not None and (replays or probe_rounds):
             raise InputError("give either '--budget' or '--replays'/'--probe-rounds'")
-        policy = PolicySettings.for_task(task, conditioning, episodes=episodes, seeds=policy_seeds, demos=policy_demos,
-                                         attractors=attractors, replan=replan)
+        policy = PolicySettings.for_task(task, conditioning, chunk, episodes=episodes, seeds=policy_seeds,
+                                         demos=policy_demos, attractors=attractors, replan=replan)
         config = RobosuiteDomain.run_config(task, seed, push_releases, observations)
         domain = RobosuiteDomain(RobosuiteSettings.for_task(
             task, push_releases, policies=policies, policy=policy, observations=observations, image_size=image_size,
@@ -123,7 +126,7 @@ def rollout_robosuite(run: Path = typer.Option(..., help="a 'run robosuite' fold
                                                        "policy learns from (those of 'run --policies' when there)"),
                       attractors: str = typer.Option(POLICY.attractors, help="'goal' or 'eef' (the authors')"),
                       replan: bool = typer.Option(True, help="on a setback, ask the LLM which mode to resume"),
-                      conditioning: Optional[str] = CONDITIONING_OPTION,
+                      conditioning: Optional[str] = CONDITIONING_OPTION, chunk: Optional[int] = CHUNK_OPTION,
                       workers: int = typer.Option(2, min=1, help="simulator processes"),
                       executor: str = EXECUTOR_OPTION, address: Optional[str] = ADDRESS_OPTION,
                       video: Optional[Path] = typer.Option(None, help="save episode --video-episode as .mp4 "
@@ -142,7 +145,7 @@ def rollout_robosuite(run: Path = typer.Option(..., help="a 'run robosuite' fold
         settings = replace(POLICY, episodes=episodes, seeds=policy_seeds, demos=policy_demos, attractors=attractors,
                            replan=replan, horizon=horizon)
         report = rollout_run(run, policy, setting, settings, Executor(workers, executor, address), video,
-                             video_episode, conditioning)
+                             video_episode, conditioning, chunk)
         if out is not None:
             from modeground.io import write_json_atomic
 

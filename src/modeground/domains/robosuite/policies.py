@@ -61,15 +61,18 @@ class PolicySettings:
             raise InputError(f"option '--attractors' is {self.attractors!r}; expected one of {', '.join(ATTRACTORS)}")
 
     @classmethod
-    def for_task(cls, task: str, conditioning: str | None = None, **fields) -> PolicySettings:
-        """The settings ``fields`` for ``task`` (:meth:`conditioned`)."""
-        return cls(**fields).conditioned(task, conditioning)
+    def for_task(cls, task: str, conditioning: str | None = None, chunk: int | None = None,
+                 **fields) -> PolicySettings:
+        """The settings ``fields`` for ``task`` (:meth:`with_task_model`)."""
+        return cls(**fields).with_task_model(task, conditioning, chunk)
 
-    def conditioned(self, task: str, conditioning: str | None = None) -> PolicySettings:
-        """These settings with GLiDE+BC reading the mode as ``conditioning`` says, by default
-        as ``task`` does (``ManipulationTask.policy_conditioning``)."""
-        chosen = conditioning or get_task(task).policy_conditioning
-        return replace(self, model=replace(self.model, conditioning=chosen))
+    def with_task_model(self, task: str, conditioning: str | None = None, chunk: int | None = None) -> PolicySettings:
+        """These settings with GLiDE+BC reading the mode as ``conditioning`` says and both
+        policies predicting ``chunk`` commands per step, each by default as ``task`` does
+        (``ManipulationTask.policy_conditioning``, ``policy_chunk``)."""
+        defaults = get_task(task)
+        return replace(self, model=replace(self.model, conditioning=conditioning or defaults.policy_conditioning,
+                                           chunk=chunk or defaults.policy_chunk))
 
 
 def attractor_space(task, feature_names: tuple[str, ...], goals: tuple[str, ...], kind: str) -> AttractorSpace:

@@ -74,8 +74,10 @@ def play_cell(run: PolicyRun, policies: dict, method: str, setting: str, setting
 
 
 def rollout_run(run: Path, method: str, setting: str, settings: PolicySettings, executor: Executor,
-                video: Path | None = None, video_episode: int = 0, conditioning: str | None = None) -> dict:
-    """``settings`` with GLiDE+BC's ``conditioning`` (default: the run's task's)."""
+                video: Path | None = None, video_episode: int = 0, conditioning: str | None = None,
+                chunk: int | None = None) -> dict:
+    """``settings`` with GLiDE+BC's ``conditioning`` and the policies' ``chunk`` (default:
+    the run's task's)."""
     if method not in METHODS:
         raise InputError(f"option '--policy' is {method!r}; expected one of {', '.join(METHODS)}")
     if setting not in SETTINGS:
@@ -83,7 +85,7 @@ def rollout_run(run: Path, method: str, setting: str, settings: PolicySettings, 
     if video is not None and not 0 <= video_episode < settings.episodes:
         raise InputError(f"option '--video-episode' is {video_episode}; expected 0..{settings.episodes - 1}")
     folder = read_policy_run(run)
-    settings = settings.conditioned(folder.task, conditioning)
+    settings = settings.with_task_model(folder.task, conditioning, chunk)
     demos = _policy_demos(folder.domain, folder.folder, settings, folder.seed, executor)
     policies = make_policies(folder.domain, folder.grounding, folder.spec, demos, settings, folder.seed, folder.llm,
                              (method,))

@@ -22,7 +22,10 @@ class ManipulationTask:
     GLiDE+BC's policy reads the mode by default (``ActionBCConfig.conditioning``), chosen on
     development seed 100 (docs/robosuite.md): one network with the mode as an input on
     Lift, one network per mode on Can; Square, where no policy succeeds yet, keeps the
-    paper's per-mode networks."""
+    paper's per-mode networks. ``policy_chunk``: the commands both policies predict per
+    step (``ActionBCConfig.chunk``), chosen on the same seed: 5 on Can and Square, where it
+    more than doubles BC's clean success on Square, and 1 (the next command only) on
+    Lift, where chunks lose grasps."""
 
     name: str
     env_name: str
@@ -33,6 +36,7 @@ class ManipulationTask:
     push_releases: int = 0
     drop_lift: float = 0.05
     policy_conditioning: str = "split"
+    policy_chunk: int = 1
 
     @property
     def features(self) -> tuple[tuple[str, int], ...]:
@@ -52,9 +56,10 @@ class ManipulationTask:
 TASKS = {
     "lift": ManipulationTask("lift", "Lift", "lift the cube from the table", "cube", 3, drop_lift=0.01,
                              policy_conditioning="input"),
-    "can": ManipulationTask("can", "PickPlaceCan", "move the can from tray 1 to tray 2", "can", 3, drop_lift=0.10),
+    "can": ManipulationTask("can", "PickPlaceCan", "move the can from tray 1 to tray 2", "can", 3, drop_lift=0.10,
+                            policy_chunk=5),
     "square": ManipulationTask("square", "NutAssemblySquare", "fit the square nut onto the square peg",
-                               "nut", 4, target="peg", push_releases=8),
+                               "nut", 4, target="peg", push_releases=8, policy_chunk=5),
 }
 
 
