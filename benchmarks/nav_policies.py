@@ -21,10 +21,10 @@ import time
 from pathlib import Path
 
 from modeground.data import TrajectorySet
-from modeground.domains.nav.task import PolygonTask
-from modeground.io import write_json_atomic
-from modeground.pipeline import load_segmenter
 from modeground.domains.nav.policies import METHODS, PolicyEvalConfig, evaluate_policies
+from modeground.domains.nav.task import PolygonTask
+from modeground.grounding.fit import load_segmenter
+from modeground.io import write_json_atomic
 
 NAMES = {"bc": "BC", "glide_bc": "GLiDE+BC", "glide_planning": "GLiDE+Planning"}
 
