@@ -69,25 +69,6 @@ def action_pairs(states: list[np.ndarray], actions: list[np.ndarray], chunk: int
     return np.concatenate(states).astype(np.float32), np.concatenate(targets).astype(np.float32)
 
 
-class CommandPlayer:
-    """What turns a regressor's output into this step's command: the output itself, or
-    with ``config.chunk`` > 1 the ensemble of the chunks predicted so far."""
-
-    def __init__(self, config: ActionBCConfig, action_dim: int):
-        self.config, self.action_dim = config, action_dim
-
-    def reset(self, episodes: int) -> None:
-        self.ensemble = (ChunkEnsemble(episodes, self.config.chunk, self.action_dim, self.config.chunk_decay)
-                         if self.config.chunk > 1 else None)
-
-    def play(self, index: np.ndarray, outputs: np.ndarray) -> np.ndarray:
-        return outputs if self.ensemble is None else self.ensemble.play(index, outputs)
-
-    def clear(self, episode: int) -> None:
-        if self.ensemble is not None:
-            self.ensemble.clear(episode)
-
-
 class ActionBC:
     """Mode-agnostic BC: one regressor per training seed, on every demonstration step."""
 
@@ -97,14 +78,14 @@ class ActionBC:
                  config: ActionBCConfig = ActionBCConfig()):
         x, y = action_pairs(states, actions, config.chunk)
         self.model = fit_regressors([x] * len(seeds), [y] * len(seeds), config.bc, seeds)
-        self.player = CommandPlayer(config, actions[0].shape[1])
+        self.config, self.action_dim = config, actions[0].shape[1]
 
     def reset(self, members: np.ndarray, states: np.ndarray) -> None:
         self.members = members
-        self.player.reset(len(members))
+        self.ensemble = ChunkEnsemble(len(members), self.config.chunk, self.action_dim, self.config.chunk_decay)
 
     def act(self, index: np.ndarray, states: np.ndarray) -> np.ndarray:
-        return np.clip(self.player.play(index, self.model.predict(states, self.members[index])), -1.0, 1.0)
+        return np.clip(self.ensemble.play(index, self.model.predict(states, self.members[index])), -1.0, 1.0)
 
     def events(self, episode: int) -> list:
         return []
@@ -170,11 +151,11 @@ class ModeActionBC:
             self.model = fit_mode_regressors(mode_datasets(x, y, near), seeds, config.bc, shared_inputs=x)
         self.attractors = mode_attractors(states, demo_modes, space)
         self.demo_steps = [int((step_modes == k).sum()) for k in range(self.num_modes)]
-        self.player = CommandPlayer(config, actions[0].shape[1])
+        self.action_dim = actions[0].shape[1]
 
     def reset(self, members: np.ndarray, states: np.ndarray) -> None:
         self.members = members
-        self.player.reset(len(members))
+        self.ensemble = ChunkEnsemble(len(members), self.config.chunk, self.action_dim, self.config.chunk_decay)
         self.monitors = [ModeMonitor(self.feasibility, self.resume, self.config.patience) for _ in members]
         self.steps = np.zeros(len(members), dtype=np.int64)
 
@@ -185,12 +166,12 @@ class ModeActionBC:
                           for e, p, s in zip(index, predicted, states)], dtype=np.int64)
         self.steps[index] += 1
         for e in index[modes != before]:  # a new mode's policy does not finish the last one's chunks
-            self.player.clear(e)
+            self.ensemble.clear(e)
         if self.config.conditioning == "input":
             outputs = self.model.predict(self.with_mode(states, modes), self.members[index])
         else:
             outputs = self.model.predict(states, self.members[index] * self.num_modes + modes)
-        actions = self.player.play(index, outputs)
+        actions = self.ensemble.play(index, outputs)
         for row, mode in enumerate(modes):
             actions[row, list(self.space.action_columns)] -= self.attractor_push(states[row], mode)
         return np.clip(actions, -1.0, 1.0)

@@ -26,7 +26,8 @@ def action_chunks(actions: np.ndarray, horizon: int) -> np.ndarray:
 class ChunkEnsemble:
     """Per episode, the chunks predicted over the last ``horizon`` steps; the command of a
     step is their weighted mean at that step, weight ``exp(-decay * age)`` (age 0: the chunk
-    predicted now), so ``decay`` 0 weighs them equally and a large one plays the newest."""
+    predicted now), so ``decay`` 0 weighs them equally and a large one plays the newest.
+    With ``horizon`` 1 the command is the prediction itself, unchanged (the next-command BC)."""
 
     def __init__(self, episodes: int, horizon: int, action_dim: int, decay: float):
         self.horizon, self.action_dim = horizon, action_dim
@@ -43,6 +44,8 @@ class ChunkEnsemble:
         """``predicted: (N, horizon * A)`` the new chunks of episodes ``index`` -> ``(N, A)``
         this step's commands; each call is one step of those episodes."""
         h, a = self.horizon, self.action_dim
+        if h == 1:
+            return predicted
         self.chunks[index] = np.roll(self.chunks[index], 1, axis=1)
         self.filled[index] = np.roll(self.filled[index], 1, axis=1)
         self.chunks[index, 0] = predicted.reshape(len(index), h, a)
@@ -50,5 +53,4 @@ class ChunkEnsemble:
         ages = np.arange(h)
         current = self.chunks[index][:, ages, ages]  # (N, h, a): what each age's chunk says of this step
         weights = self.weights[None] * self.filled[index]
-        out = (weights[..., None] * current).sum(axis=1) / weights.sum(axis=1, keepdims=True)
-        return out
+        return (weights[..., None] * current).sum(axis=1) / weights.sum(axis=1, keepdims=True)
