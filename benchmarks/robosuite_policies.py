@@ -111,11 +111,11 @@ def variants(args) -> None:
     else:
         demos = policy_demonstrations(run.domain, args.policy_demos, run.seed, executor)
         run.domain.save_records(demos, demos_file)
+    base = PolicySettings(demos=len(demos), episodes=args.episodes, seeds=args.policy_seeds)
     for text in args.variant:
         variant = json.loads(text)
         fields = {k: v for k, v in variant.items() if k not in ("method", "bc")}
         method = variant.get("method", "glide_bc")
-        base = PolicySettings(demos=len(demos), episodes=args.episodes, seeds=args.policy_seeds)
         bc = replace(base.model.bc, **variant.get("bc", {}))
         settings = replace(base, model=replace(base.model, bc=bc, **fields))
         started = time.perf_counter()
