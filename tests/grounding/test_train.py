@@ -434,3 +434,24 @@ def test_fine_tune_starts_from_the_given_model(small_problem):
     moved, losses = fine_tune(model, data, feasibility, TrainConfig(batch_size=50), RefineConfig(epochs=5, lr=1e-2))
     assert not torch.equal(moved.weights[0], model.weights[0])
     assert set(losses) == {"succ", "fail", "init_final", "total"}
+
+
+def test_the_race_scores_labels_balanced_so_calling_every_replay_a_failure_does_not_win(small_problem):
+    # 30 successes and 120 failures: a head that calls every replay a failure is right 80 % of
+    # the time; one right on every success and half the failures, 60 %. The race keeps the second.
+    task, _, data = small_problem
+    successes, failures = np.flatnonzero(data.success)[:30], np.flatnonzero(~data.success)[:120]
+    subset = data.subset(np.concatenate([successes, failures]))
+    feasibility = task.spec().feasibility_matrix()
+    trainer = Trainer(subset, feasibility, TrainConfig(hypotheses=2, seed=0))
+    truth = task.true_modes(subset.states)  # (N, T): predicts every label
+    assert (predicted_success(truth, feasibility) == subset.success).all()
+    never = np.zeros_like(truth)  # never leaves the first mode: a failure everywhere
+    half_right = truth.copy()
+    half_right[30::2] = truth[0]  # a success's modes on every other failure
+    heads = np.stack([never, half_right])
+    eye = torch.eye(task.num_modes)
+    trainer.data.log_beliefs = lambda model, rows=slice(None): torch.log(eye[heads[:, rows]] + 1e-9)
+    assert trainer.label_accuracy() == pytest.approx([0.5, (1.0 + 0.5) / 2])
+    trainer._keep_best()
+    assert trainer.kept_head == 1

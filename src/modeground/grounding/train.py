@@ -8,7 +8,7 @@ What the paper leaves open, chosen by measurement (history/nav-measurements.md, 
   therefore rises geometrically from ``success_weight_start`` to ``weights.success``
   over ``anneal_epochs``.
 - *Race.*  ``hypotheses`` independent MLPs train together for ``race_epochs``; the one
-  whose hard mode sequences best predict the training success labels is kept (lowest
+  whose hard mode sequences best predict the training success labels (balanced accuracy) is kept (lowest
   loss on ties; or, with ``race_by="loss"``, the one with the lowest training loss) —
   training signals only, never the ground truth — and trains alone
   (its Adam moments carried over) with a cosine learning-rate decay to ``epochs``.
@@ -460,19 +460,25 @@ class Trainer:
 
     @torch.no_grad()
     def label_accuracy(self) -> np.ndarray:
-        """``(H,)``: how often each hypothesis's hard mode sequence, judged by the
-        feasibility matrix, agrees with the trajectories' success labels."""
+        """``(H,)``: how well each hypothesis's hard mode sequence, judged by the
+        feasibility matrix, predicts the trajectories' success labels, balanced: the mean of
+        its hit rates on the successes and on the failures. Early in a race a grounding
+        that calls every replay a failure scores the failures' share in plain accuracy (70 %
+        of a budget's uniform replays) and can beat every one that has begun to separate
+        them; balanced, it scores 0.5. On a balanced set the two are the same."""
         feasibility = self.feasibility.cpu().numpy()
         lengths = self.data.lengths.cpu().numpy()
-        labels = self.data.success.cpu().numpy()
-        correct = np.zeros(self.model.config.heads)
+        labels = self.data.success.cpu().numpy().astype(bool)
+        hits = np.zeros((self.model.config.heads, 2))
         for start in range(0, len(self.data), self.eval_chunk):
             rows = slice(start, start + self.eval_chunk)
             modes = self.data.log_beliefs(self.model, rows).argmax(-1).cpu().numpy()
-            for h in range(len(correct)):
+            for h in range(len(hits)):
                 hit = predicted_success(modes[h], feasibility, lengths[rows]) == labels[rows]
-                correct[h] += hit.sum()
-        return correct / len(labels)
+                hits[h] += hit[~labels[rows]].sum(), hit[labels[rows]].sum()
+        counts = np.array([(~labels).sum(), labels.sum()])
+        present = counts > 0
+        return (hits[:, present] / counts[present]).mean(axis=1)
 
     def _keep_best(self) -> None:
         """Keeps the hypothesis that best predicts the training labels, lowest loss on ties
