@@ -107,18 +107,19 @@ def test_run_nav_writes_results_and_plots(tmp_path):
 def test_run_nav_spends_a_budget_by_the_sampling_and_refuses_it_beside_explicit_counts(tmp_path):
     out = tmp_path / "run"
     result = run("run", "nav", "--modes", 3, "--seed", 1, "--budget", 200, "--sampling", "active",
-                 "--sampling-rounds", 2, "--epochs", 4, "--hypotheses", 2, "--out", out)
+                 "--sampling-rounds", 2, "--epochs", 4, "--hypotheses", 2, "--initial-mode-prior", 0.7, "--out", out)
     assert result.exit_code == 0, result.output
     results = json.loads((out / "results.json").read_text())
     calls = results["oracle_calls_by_stage"]
     assert {k: v for k, v in calls.items() if k != "test"} == {"replays": 80, "probes 1": 60, "probes 2": 60}
     config = json.loads((out / "config.json").read_text())
     assert config["budget"] == 200 and config["probes"]["aim"] == "uncertainty"
-    assert config["probes"]["measure"] == "auto"
+    assert config["probes"]["measure"] == "auto" and config["train"]["weights"]["initial_mode_prior"] == 0.7
     for args, message in ((("--budget", 100, "--n-success", 50), "either '--budget'"),
                           (("--sampling", "active"), "splits a '--budget'"),
                           (("--budget", 100, "--sampling", "greedy"), "expected one of uniform, active, boundary"),
-                          (("--budget", 100, "--uncertainty", "variance"), "'--uncertainty' is 'variance'")):
+                          (("--budget", 100, "--uncertainty", "variance"), "'--uncertainty' is 'variance'"),
+                          (("--initial-mode-prior", -1), "--initial-mode-prior")):
         result = run("run", "nav", "--modes", 3, *args, "--out", tmp_path / "refused")
         assert result.exit_code == 2 and message in result.output, result.output
     assert not (tmp_path / "refused").exists()

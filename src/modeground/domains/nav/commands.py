@@ -170,6 +170,9 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
             epochs: Optional[int] = EPOCHS_OPTION, hypotheses: Optional[int] = HYPOTHESES_OPTION,
             restarts: Optional[int] = RESTARTS_OPTION,
             failure_loss: str = typer.Option("log", help=FAILURE_LOSS_HELP),
+            initial_mode_prior: Optional[float] = typer.Option(
+                None, min=0.0, help="weight of the prior that a state no label reaches is in the first mode "
+                f"(default {NAV_RUN.train.weights.initial_mode_prior})"),
             refine_rounds: Optional[int] = typer.Option(None, min=0, help="rounds of probes of the learned boundaries, "
                                                         "each followed by fine-tuning (beyond the paper; 0: the "
                                                         f"paper's single round; default "
@@ -213,6 +216,9 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
                                     workers=workers, budget=budget, sampling=sampling,
                                     executor=executor, address=address,
                                     sampling_rounds=sampling_rounds, uncertainty=uncertainty)
+        if initial_mode_prior is not None:
+            weights = replace(config.train.weights, initial_mode_prior=initial_mode_prior)
+            config = replace(config, train=replace(config.train, weights=weights))
         results = run_with_progress(domain, config, out)
     print_run(results, out, ("mode_overlap", "mode_miou", "label_accuracy", "train_seconds"), "mode_overlap",
                "_overlap")
