@@ -5,10 +5,12 @@ not as a test:
         --budgets 250 500 1000 2000 4000 12000 --out bench/label_nav.json
     python benchmarks/label_efficiency.py robosuite --tasks can square --seeds 0 \\
         --budgets 50 100 200 400 --out bench/label_robosuite.json
+    python benchmarks/label_efficiency.py nav --modes 3 4 5 --budgets 300 1000 --strategies boundary \\
+        --extra "--restarts 4 --hypotheses 24 --initial-mode-prior 1.0" --out bench/label_nav.json
     python benchmarks/label_efficiency.py table --out bench/label_nav.json   # the README's table
     python benchmarks/label_efficiency.py plot --out bench/label_nav.json --figure docs/label_efficiency_nav.png
 
-Every row is ``modeground run ... --budget B --sampling S`` with the domain's other
+Every row is ``modeground run ... --budget B --sampling S`` plus ``--extra``'s options, with the domain's other
 defaults; a row's ``training_oracle_calls`` are every oracle call but the held-out test
 replays' (which measure label accuracy and teach nothing). Rows are written atomically
 after each run, and rows already in --out are skipped, so an interrupted benchmark resumes.
@@ -17,7 +19,9 @@ after each run, and rows already in --out are skipped, so an interrupted benchma
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
+import shlex
 import statistics
 import subprocess
 import time
@@ -25,7 +29,7 @@ from pathlib import Path
 
 from modeground.io import write_json_atomic
 
-STRATEGIES = ("uniform", "active")
+STRATEGIES = ("uniform", "active", "boundary")
 
 
 def _rows(out: Path) -> list[dict]:
@@ -50,17 +54,19 @@ def _sweep(args, group: str, names: list, command, quality: str) -> None:
     """Every (budget, name, seed, sampling) row not yet in ``args.out``; ``command(name, seed)``
     is the run's command line before its budget and sampling."""
     rows = _rows(args.out)
-    done = {(r[group], r["seed"], r["budget"], r["sampling"]) for r in rows}
+    done = {(r[group], r["seed"], r["budget"], r["sampling"], r.get("extra", "")) for r in rows}
     for budget in args.budgets:
         for name in names:
             for seed in args.seeds:
                 for sampling in args.strategies:
-                    key = {group: name, "seed": seed, "budget": budget, "sampling": sampling}
+                    key = {group: name, "seed": seed, "budget": budget, "sampling": sampling, "extra": args.extra}
                     if tuple(key.values()) in done:
                         continue
-                    cmd = [*command(name, seed), "--budget", str(budget), "--sampling", sampling]
-                    _run(cmd, args.out.parent / f"label_{name}_{seed}_{budget}_{sampling}", key, rows, args.out,
-                         quality)
+                    cmd = [*command(name, seed), "--budget", str(budget), "--sampling", sampling,
+                           *shlex.split(args.extra)]
+                    suffix = "_" + hashlib.sha256(args.extra.encode()).hexdigest()[:8] if args.extra else ""
+                    _run(cmd, args.out.parent / f"label_{name}_{seed}_{budget}_{sampling}{suffix}", key, rows,
+                         args.out, quality)
 
 
 def nav(args) -> None:
@@ -73,18 +79,27 @@ def robosuite(args) -> None:
                                                          str(seed), "--ablations", "none"], "mode_accuracy")
 
 
+def _columns(rows: list[dict]) -> list[tuple[str, str]]:
+    """The (sampling, extra options) pairs the rows hold, in STRATEGIES' order."""
+    return sorted({(r["sampling"], r.get("extra", "")) for r in rows}, key=lambda c: (STRATEGIES.index(c[0]), c[1]))
+
+
 def table(args) -> None:
     rows = _rows(args.out)
     group, quality = ("modes", "mode_miou") if rows and "modes" in rows[0] else ("task", "mode_accuracy")
-    print(f"| {group} | budget | " + " | ".join(f"{s}: median (min)" for s in STRATEGIES) + " | seeds |")
-    print("|---|---|" + "---|" * len(STRATEGIES) + "---|")
+    columns = _columns(rows)
+    print(f"| {group} | budget | " + " | ".join(f"{s} {e}: median (min)".replace(" :", ":") for s, e in columns)
+          + " | seeds |")
+    print("|---|---|" + "---|" * len(columns) + "---|")
     for name in sorted({r[group] for r in rows}):
         for budget in sorted({r["budget"] for r in rows if r[group] == name}):
             cells, seeds = [], set()
-            for sampling in STRATEGIES:
-                found = [r[quality] for r in rows if (r[group], r["budget"], r["sampling"]) == (name, budget, sampling)]
-                seeds |= {r["seed"] for r in rows if (r[group], r["budget"], r["sampling"]) == (name, budget, sampling)}
-                cells.append(f"{statistics.median(found):.3f} ({min(found):.3f})" if found else "")
+            for column in columns:
+                found = [r for r in rows if (r[group], r["budget"], r["sampling"], r.get("extra", "")) ==
+                         (name, budget, *column)]
+                seeds |= {r["seed"] for r in found}
+                values = [r[quality] for r in found]
+                cells.append(f"{statistics.median(values):.3f} ({min(values):.3f})" if values else "")
             print(f"| {name} | {budget} | " + " | ".join(cells) + f" | {len(seeds)} |")
 
 
@@ -101,13 +116,14 @@ def plot(args) -> None:
     names = sorted({r[group] for r in rows})
     fig, axes = plt.subplots(1, len(names), figsize=(4 * len(names), 3.4), squeeze=False)
     for ax, name in zip(axes[0], names):
-        for sampling, colour in zip(STRATEGIES, ("tab:gray", "tab:blue")):
-            budgets = sorted({r["budget"] for r in rows if (r[group], r["sampling"]) == (name, sampling)})
-            values = [[r[quality] for r in rows if (r[group], r["budget"], r["sampling"]) == (name, b, sampling)]
-                      for b in budgets]
+        for column, colour in zip(_columns(rows), ("tab:gray", "tab:blue", "tab:orange", "tab:green", "tab:red")):
+            mine = [r for r in rows if (r[group], r["sampling"], r.get("extra", "")) == (name, *column)]
+            budgets = sorted({r["budget"] for r in mine})
+            values = [[r[quality] for r in mine if r["budget"] == b] for b in budgets]
             if not budgets:
                 continue
-            ax.plot(budgets, [statistics.median(v) for v in values], "o-", color=colour, label=sampling)
+            ax.plot(budgets, [statistics.median(v) for v in values], "o-", color=colour,
+                    label=" ".join(column).strip())
             ax.fill_between(budgets, [min(v) for v in values], [max(v) for v in values], color=colour, alpha=0.15)
         ax.set_xscale("log")
         ticks = sorted({r["budget"] for r in rows if r[group] == name})
@@ -130,14 +146,16 @@ def main() -> None:
     p.add_argument("--modes", type=int, nargs="+", default=[3, 4, 5])
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     p.add_argument("--budgets", type=int, nargs="+", default=[250, 500, 1000, 2000, 4000, 12000])
-    p.add_argument("--strategies", nargs="+", default=list(STRATEGIES))
+    p.add_argument("--strategies", nargs="+", default=["uniform", "active"], choices=STRATEGIES)
+    p.add_argument("--extra", default="", help="more options for every run, e.g. '--restarts 4'")
     p.add_argument("--out", type=Path, required=True)
     p.set_defaults(func=nav)
     p = sub.add_parser("robosuite")
     p.add_argument("--tasks", nargs="+", default=["can", "square"])
     p.add_argument("--seeds", type=int, nargs="+", default=[0])
     p.add_argument("--budgets", type=int, nargs="+", default=[50, 100, 200, 400])
-    p.add_argument("--strategies", nargs="+", default=list(STRATEGIES))
+    p.add_argument("--strategies", nargs="+", default=["uniform", "active"], choices=STRATEGIES)
+    p.add_argument("--extra", default="", help="more options for every run, e.g. '--restarts 4'")
     p.add_argument("--out", type=Path, required=True)
     p.set_defaults(func=robosuite)
     p = sub.add_parser("table")
