@@ -8,8 +8,9 @@ What the paper leaves open, chosen by measurement (history/nav-measurements.md, 
   therefore rises geometrically from ``success_weight_start`` to ``weights.success``
   over ``anneal_epochs``.
 - *Race.*  ``hypotheses`` independent MLPs train together for ``race_epochs``; the one
-  whose hard mode sequences best predict the training success labels (balanced accuracy) is kept (lowest
-  loss on ties; or, with ``race_by="loss"``, the one with the lowest training loss) —
+  whose hard mode sequences best predict the training success labels (balanced
+  accuracy) is kept (lowest loss on ties; or, with ``race_by="loss"``, the one with the
+  lowest training loss) —
   training signals only, never the ground truth — and trains alone
   (its Adam moments carried over) with a cosine learning-rate decay to ``epochs``.
 - *Initial-mode prior* (``weights.initial_mode_prior``): see ``losses.initial_mode_prior``;
