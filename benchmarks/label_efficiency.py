@@ -84,12 +84,15 @@ def _columns(rows: list[dict]) -> list[tuple[str, str]]:
     return sorted({(r["sampling"], r.get("extra", "")) for r in rows}, key=lambda c: (STRATEGIES.index(c[0]), c[1]))
 
 
+def _label(column: tuple[str, str]) -> str:
+    return " ".join(column).strip()
+
+
 def table(args) -> None:
     rows = _rows(args.out)
     group, quality = ("modes", "mode_miou") if rows and "modes" in rows[0] else ("task", "mode_accuracy")
     columns = _columns(rows)
-    print(f"| {group} | budget | " + " | ".join(f"{s} {e}: median (min)".replace(" :", ":") for s, e in columns)
-          + " | seeds |")
+    print(f"| {group} | budget | " + " | ".join(f"{_label(c)}: median (min)" for c in columns) + " | seeds |")
     print("|---|---|" + "---|" * len(columns) + "---|")
     for name in sorted({r[group] for r in rows}):
         for budget in sorted({r["budget"] for r in rows if r[group] == name}):
@@ -122,8 +125,7 @@ def plot(args) -> None:
             values = [[r[quality] for r in mine if r["budget"] == b] for b in budgets]
             if not budgets:
                 continue
-            ax.plot(budgets, [statistics.median(v) for v in values], "o-", color=colour,
-                    label=" ".join(column).strip())
+            ax.plot(budgets, [statistics.median(v) for v in values], "o-", color=colour, label=_label(column))
             ax.fill_between(budgets, [min(v) for v in values], [max(v) for v in values], color=colour, alpha=0.15)
         ax.set_xscale("log")
         ticks = sorted({r["budget"] for r in rows if r[group] == name})

@@ -24,6 +24,15 @@ def label_accuracy(modes: np.ndarray, success: np.ndarray, feasibility: np.ndarr
     return float((predicted_success(modes, feasibility, lengths) == success).mean())
 
 
+def balanced_accuracy(success: np.ndarray, predicted: np.ndarray) -> float:
+    """The mean of the hit rates on the successes and on the failures of ``success: (N,)
+    bool`` by ``predicted: (N,) bool``, over the outcomes present (scikit-learn's
+    ``balanced_accuracy_score``, without its warning when one outcome is absent, as in
+    a training set of demonstrations alone)."""
+    success, hit = np.asarray(success, bool), np.asarray(predicted, bool) == np.asarray(success, bool)
+    return float(np.mean([hit[success == outcome].mean() for outcome in (False, True) if (success == outcome).any()]))
+
+
 def segment_boundaries(modes: np.ndarray) -> list[tuple[int, int, int]]:
     """``modes: (T,) int`` -> runs ``(mode, start, stop)`` of constant mode, stop exclusive."""
     change = np.flatnonzero(np.diff(modes)) + 1

@@ -57,7 +57,7 @@ from modeground.grounding.losses import (
 from modeground.grounding.model import ClassifierConfig, DynamicsModel, ModeClassifier
 from modeground.grounding.vision import ImageClassifierConfig, ImageModeClassifier
 from modeground.io import atomic_path, json_form, with_defaults, write_json_atomic
-from modeground.metrics import predicted_success
+from modeground.metrics import balanced_accuracy, predicted_success
 from modeground.nn import pick_device
 
 EVAL_CHUNK = 1000  # trajectories per forward pass when the whole training set is evaluated
@@ -462,24 +462,21 @@ class Trainer:
     @torch.no_grad()
     def label_accuracy(self) -> np.ndarray:
         """``(H,)``: how well each hypothesis's hard mode sequence, judged by the
-        feasibility matrix, predicts the trajectories' success labels, balanced: the mean of
-        its hit rates on the successes and on the failures. Early in a race a grounding
+        feasibility matrix, predicts the trajectories' success labels, balanced
+        (:func:`~modeground.metrics.balanced_accuracy`). Early in a race a grounding
         that calls every replay a failure scores the failures' share in plain accuracy (70 %
         of a budget's uniform replays) and can beat every one that has begun to separate
         them; balanced, it scores 0.5. On a balanced set the two are the same."""
         feasibility = self.feasibility.cpu().numpy()
         lengths = self.data.lengths.cpu().numpy()
         labels = self.data.success.cpu().numpy().astype(bool)
-        hits = np.zeros((self.model.config.heads, 2))
+        predicted = np.zeros((self.model.config.heads, len(labels)), dtype=bool)
         for start in range(0, len(self.data), self.eval_chunk):
             rows = slice(start, start + self.eval_chunk)
             modes = self.data.log_beliefs(self.model, rows).argmax(-1).cpu().numpy()
-            for h in range(len(hits)):
-                hit = predicted_success(modes[h], feasibility, lengths[rows]) == labels[rows]
-                hits[h] += hit[~labels[rows]].sum(), hit[labels[rows]].sum()
-        counts = np.array([(~labels).sum(), labels.sum()])
-        present = counts > 0
-        return (hits[:, present] / counts[present]).mean(axis=1)
+            for h in range(len(predicted)):
+                predicted[h, rows] = predicted_success(modes[h], feasibility, lengths[rows])
+        return np.array([balanced_accuracy(labels, head) for head in predicted])
 
     def _keep_best(self) -> None:
         """Keeps the hypothesis that best predicts the training labels, lowest loss on ties

@@ -215,10 +215,8 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
                                     base_url=base_url, demos_file=demos_file, spec=spec, demos=demos,
                                     workers=workers, budget=budget, sampling=sampling,
                                     executor=executor, address=address,
-                                    sampling_rounds=sampling_rounds, uncertainty=uncertainty)
-        if initial_mode_prior is not None:
-            weights = replace(config.train.weights, initial_mode_prior=initial_mode_prior)
-            config = replace(config, train=replace(config.train, weights=weights))
+                                    sampling_rounds=sampling_rounds, uncertainty=uncertainty,
+                                    initial_mode_prior=initial_mode_prior)
         results = run_with_progress(domain, config, out)
     print_run(results, out, ("mode_overlap", "mode_miou", "label_accuracy", "train_seconds"), "mode_overlap",
                "_overlap")
