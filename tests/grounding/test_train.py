@@ -1,5 +1,6 @@
 import json
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -103,8 +104,6 @@ def test_dynamics_loss_does_not_depend_on_the_sign_each_quaternion_is_written_in
 
 
 def test_no_dynamics_state_ablation_trains_the_papers_psi(small_problem):
-    from dataclasses import replace
-
     from modeground.grounding.ablations import ablate
 
     task, _, data = small_problem
@@ -204,8 +203,6 @@ def test_resume_matches_uninterrupted(small_problem, tmp_path):
 
 
 def test_restarts_keep_the_lowest_final_loss(small_problem, tmp_path):
-    from dataclasses import replace
-
     task, _, data = small_problem
     config = TrainConfig(hypotheses=2, race_epochs=3, epochs=8, batch_size=100, seed=4, restarts=3)
     feasibility = task.spec().feasibility_matrix()
@@ -225,8 +222,6 @@ def test_restarts_keep_the_lowest_final_loss(small_problem, tmp_path):
 
 
 def test_resumed_restarts_reuse_a_one_restart_training(small_problem, tmp_path):
-    from dataclasses import replace
-
     task, _, data = small_problem
     single = TrainConfig(hypotheses=2, race_epochs=3, epochs=8, batch_size=100, seed=4)
     feasibility = task.spec().feasibility_matrix()
@@ -313,8 +308,6 @@ def test_initial_mode_prior_counts_belief_outside_mode_zero():
 
 
 def test_resume_with_other_settings_is_refused(small_problem, tmp_path):
-    from dataclasses import replace
-
     from modeground.errors import InputError
 
     task, _, data = small_problem
@@ -455,3 +448,26 @@ def test_the_race_scores_labels_balanced_so_calling_every_replay_a_failure_does_
     assert trainer.label_accuracy() == pytest.approx([0.5, (1.0 + 0.5) / 2])
     trainer._keep_best()
     assert trainer.kept_head == 1
+
+
+def test_a_small_set_keeps_the_schedule_s_updates():
+    config = TrainConfig(epochs=60, race_epochs=10, warmup_epochs=5, anneal_epochs=20, checkpoint_every=25,
+                         batch_size=100, min_updates=2400)
+    assert config.for_trajectories(4000) is config  # 40 batches x 60 epochs: 2400 already
+    assert replace(config, min_updates=0).for_trajectories(50) == replace(config, min_updates=0)
+    small = config.for_trajectories(1000)  # 10 batches: every epoch count 4 times as long
+    assert (small.epochs, small.race_epochs, small.warmup_epochs, small.anneal_epochs, small.checkpoint_every) == \
+        (240, 40, 20, 80, 100)
+    assert small.for_trajectories(1000) == small
+    odd = config.for_trajectories(250)  # 3 batches: 800 epochs, the others rounded up
+    assert (odd.epochs, odd.race_epochs, odd.anneal_epochs) == (800, 134, 267)
+
+
+def test_training_on_a_small_set_runs_the_stretched_schedule(small_problem):
+    task, _, data = small_problem  # 300 trajectories: 3 batches of 100
+    config = TrainConfig(hypotheses=2, race_epochs=2, epochs=4, batch_size=100, seed=0, min_updates=24, restarts=2)
+    ticks = []
+    _, summary = train_classifier(data, task.spec().feasibility_matrix(), config,
+                                  progress=lambda epoch, stats: ticks.append(epoch))
+    assert summary["epochs"] == 8 and summary["history"][0]["epoch"] == 4  # the race at its stretched epoch
+    assert len(ticks) == 16 and ticks[-1] == pytest.approx(config.total_epochs)  # counted in the given epochs

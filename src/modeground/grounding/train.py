@@ -91,6 +91,7 @@ class TrainConfig:
     checkpoint_every: int = 25
     seed: int = 0
     dynamics_features: tuple[str, ...] = ()  # the features L_dyn models (TrajectorySet.select_features); () all
+    min_updates: int = 0  # the schedule's least optimizer steps; see for_trajectories
 
     def __post_init__(self) -> None:
         if self.race_by not in ("labels", "loss"):
@@ -102,6 +103,23 @@ class TrainConfig:
     def total_epochs(self) -> int:
         """The epochs of every restart together, as ``train_classifier`` reports progress."""
         return self.epochs * self.restarts
+
+    def for_trajectories(self, count: int) -> TrainConfig:
+        """The schedule for a training set of ``count`` trajectories. Where its epochs would
+        take fewer than ``min_updates`` optimizer steps, every epoch count (warm-up, race,
+        success-weight ramp, checkpoints and the end) is stretched by one factor, so that the
+        schedule keeps its updates: a budget of 1000 oracle calls trains on a quarter of
+        ``run nav``'s 4000 replays, and at its 60 epochs the race and the decay had a
+        quarter of the steps they were chosen with (docs/label-efficiency.md)."""
+        batches = math.ceil(count / self.batch_size)
+        if batches == 0 or self.epochs * batches >= self.min_updates:
+            return self
+        def stretch(epochs: int) -> int:  # epochs * min_updates / (self.epochs * batches), rounded up, exactly
+            return -(-epochs * self.min_updates // (self.epochs * batches))
+
+        return replace(self, epochs=stretch(self.epochs), race_epochs=stretch(self.race_epochs),
+                       warmup_epochs=stretch(self.warmup_epochs), anneal_epochs=stretch(self.anneal_epochs),
+                       checkpoint_every=stretch(self.checkpoint_every))
 
 
 # each form of L_fail at its measured weight (history/nav-measurements.md)
@@ -577,7 +595,14 @@ def train_classifier(data: TrajectorySet, feasibility: np.ndarray, config: Train
     over all restarts. Resumed, a one-restart state in ``workdir`` serves as restart 0,
     and restart 0's state as the one-restart training (:func:`_reuse_state`). ``camera``:
     train on its images of the states instead (see :class:`Trainer`), rendered once into
-    ``workdir/frames.h5`` for every restart."""
+    ``workdir/frames.h5`` for every restart. The schedule is
+    ``config.for_trajectories(len(data))``'s; ``progress`` counts in ``config``'s epochs
+    all the same."""
+    stretched = config.for_trajectories(len(data))
+    if progress is not None and stretched is not config:
+        progress = (lambda epoch, stats, tick=progress, scale=config.epochs / stretched.epochs:
+                    tick(epoch * scale, stats))
+    config = stretched
     if config.restarts == 1:
         if resume and workdir:
             _reuse_state(Path(workdir) / "restart_0", Path(workdir), config)

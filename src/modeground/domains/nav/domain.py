@@ -38,8 +38,11 @@ def nav_train_config() -> TrainConfig:
     1000 trajectories; the boundary probes that follow decide most boundaries, but after 40
     epochs a spill of the goal can outlast them), its race of 400 updates, the success-weight
     ramp over 800, and L_fail in log space at weight 0.5 (``TrainConfig`` keeps the paper's
-    L_fail at weight 1)."""
-    return with_failure_loss(TrainConfig(epochs=60, race_epochs=10, anneal_epochs=20, warmup_epochs=5), "log")
+    L_fail at weight 1). Smaller sets (``--budget``, images, probe rounds that retrain) keep
+    those 2400 updates (``min_updates``): on 5-mode seeds 10-15 at 1000 oracle calls the
+    60 epochs alone left the median mIoU at 0.883 (docs/label-efficiency.md)."""
+    return with_failure_loss(TrainConfig(epochs=60, race_epochs=10, anneal_epochs=20, warmup_epochs=5,
+                                         min_updates=2400), "log")
 
 
 OBSERVATIONS = ("state", "image")
