@@ -6,7 +6,7 @@ not as a test:
     python benchmarks/label_efficiency.py robosuite --tasks can square --seeds 0 \\
         --budgets 50 100 200 400 --out bench/label_robosuite.json
     python benchmarks/label_efficiency.py nav --modes 3 4 5 --budgets 300 1000 --strategies boundary \\
-        --extra "--restarts 4 --hypotheses 24 --initial-mode-prior 1.0" --out bench/label_nav.json
+        --extra "--initial-mode-prior 1.0" --out bench/label_nav.json
     python benchmarks/label_efficiency.py table --out bench/label_nav.json   # the README's table
     python benchmarks/label_efficiency.py plot --out bench/label_nav.json --figure docs/label_efficiency_nav.png
 

@@ -49,7 +49,8 @@ def finished_run(tmp_path_factory):
     budget = ReplayBudget(successes=150, failures=150)
     config = replace(base, demos=4, replays=budget, test=ReplayBudget(successes=30, failures=30),
                      probes=replace(base.probes, rounds=0),
-                     train=replace(base.train, hypotheses=2, race_epochs=2, epochs=4, anneal_epochs=2, warmup_epochs=1))
+                     train=replace(base.train, hypotheses=2, race_epochs=2, epochs=4, anneal_epochs=2, warmup_epochs=1,
+                                       min_updates=0))
     out = tmp_path_factory.mktemp("finished") / "run"
     run(NavDomain(generate_task(3, 1)), config, out)
     return out

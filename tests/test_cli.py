@@ -115,6 +115,7 @@ def test_run_nav_spends_a_budget_by_the_sampling_and_refuses_it_beside_explicit_
     config = json.loads((out / "config.json").read_text())
     assert config["budget"] == 200 and config["probes"]["aim"] == "uncertainty"
     assert config["probes"]["measure"] == "auto" and config["train"]["weights"]["initial_mode_prior"] == 0.7
+    assert config["train"]["min_updates"] == 0  # '--epochs 4' means 4, on however few replays
     for args, message in ((("--budget", 100, "--n-success", 50), "either '--budget'"),
                           (("--sampling", "active"), "splits a '--budget'"),
                           (("--budget", 100, "--sampling", "greedy"), "expected one of uniform, active, boundary"),

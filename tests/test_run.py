@@ -17,7 +17,7 @@ from modeground.run import run, stream
 
 def small_config(seed: int = 1):
     base = NavDomain.run_config(seed)
-    train = replace(base.train, hypotheses=2, race_epochs=2, epochs=4, anneal_epochs=2, warmup_epochs=1)
+    train = replace(base.train, hypotheses=2, race_epochs=2, epochs=4, anneal_epochs=2, warmup_epochs=1, min_updates=0)
     budget = ReplayBudget(successes=150, failures=150)
     probes = replace(base.probes, rounds=2, budget=budget,
                      fine_tune=replace(base.probes.fine_tune, epochs=4, batch_size=100))  # a checkpoint every epoch

@@ -87,8 +87,8 @@ def train_config(seed: int, epochs: Optional[int], hypotheses: Optional[int], ba
             raise InputError(f"option '--failure-loss' is {failure_loss!r}; expected one of "
                              f"{', '.join(FAILURE_LOSSES)}")
         config = with_failure_loss(config, failure_loss)
-    if epochs is not None:
-        config = replace(config, epochs=epochs, race_epochs=min(config.race_epochs, epochs))
+    if epochs is not None:  # exactly as many, whatever the set's size (no min_updates)
+        config = replace(config, epochs=epochs, race_epochs=min(config.race_epochs, epochs), min_updates=0)
     if hypotheses is not None:
         config = replace(config, hypotheses=hypotheses)
     if restarts is not None:
@@ -163,7 +163,8 @@ def print_run(results: dict, out: Path, keys: tuple[str, ...], ablation_key: str
 
 
 # options every run command takes, declared once (typer reads them as parameter defaults)
-EPOCHS_OPTION = typer.Option(None, min=1)
+EPOCHS_OPTION = typer.Option(None, min=1, help="training epochs, exactly (default: the domain's schedule, which keeps "
+                                                "its optimizer steps on a small set)")
 HYPOTHESES_OPTION = typer.Option(None, min=1)
 RESTARTS_OPTION = typer.Option(None, min=1, help=RESTARTS_HELP)
 SPEC_OPTION = typer.Option(None, help=SPEC_HELP)

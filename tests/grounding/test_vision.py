@@ -40,7 +40,7 @@ def test_training_on_images_writes_its_frames_once_and_moves_the_encoder(tmp_pat
     demos = scripted_demos(task, 3, seed=0)
     data, _ = augment(task, demos, 20, 20, seed=0)
     camera = TopDownCamera(task, size=32)
-    config = replace(nav_train_config(), epochs=2, race_epochs=1, hypotheses=2, batch_size=20)
+    config = replace(nav_train_config(), epochs=2, race_epochs=1, hypotheses=2, batch_size=20, min_updates=0)
     trainer = Trainer(data, task.spec().feasibility_matrix(), config, tmp_path / "model", camera=camera)
     frames = tmp_path / "model" / "frames.h5"
     assert frames_digest(frames) == data.digest()

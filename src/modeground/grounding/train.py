@@ -600,8 +600,7 @@ def train_classifier(data: TrajectorySet, feasibility: np.ndarray, config: Train
     all the same."""
     stretched = config.for_trajectories(len(data))
     if progress is not None and stretched is not config:
-        progress = (lambda epoch, stats, tick=progress, scale=config.epochs / stretched.epochs:
-                    tick(epoch * scale, stats))
+        progress = _in_epochs_of(config.epochs / stretched.epochs, progress)
     config = stretched
     if config.restarts == 1:
         if resume and workdir:
@@ -622,6 +621,11 @@ def train_classifier(data: TrajectorySet, feasibility: np.ndarray, config: Train
     summary = {**summary, "train_seconds": sum(s["train_seconds"] for _, s in runs), "kept_restart": kept,
                "restarts": [{"seed": config.seed + r, "final_loss": loss} for r, loss in enumerate(losses)]}
     return model, summary
+
+
+def _in_epochs_of(scale: float, progress: Callable[[float, dict], None]) -> Callable[[int, dict], None]:
+    """``progress`` told a stretched schedule's epochs in the given schedule's (``scale`` of each)."""
+    return lambda epoch, stats: progress(epoch * scale, stats)
 
 
 def _reuse_state(source: Path, target: Path, config: TrainConfig) -> None:

@@ -86,7 +86,8 @@ def _nav_maker(modes: int, seed: int, quick: bool, ablations: bool):
 
 def _quick_nav(config: RunConfig) -> RunConfig:
     budget = ReplayBudget(successes=150, failures=150)
-    train = replace(config.train, hypotheses=2, race_epochs=2, epochs=6, anneal_epochs=2, warmup_epochs=1)
+    train = replace(config.train, hypotheses=2, race_epochs=2, epochs=6, anneal_epochs=2, warmup_epochs=1,
+                    min_updates=0)
     return replace(config, demos=4, replays=budget, test=ReplayBudget(successes=30, failures=30),
                    probes=replace(config.probes, rounds=0), train=train)
 
