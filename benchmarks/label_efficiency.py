@@ -141,6 +141,14 @@ def plot(args) -> None:
     fig.savefig(args.figure, dpi=120)
 
 
+def _sweep_options(p: argparse.ArgumentParser, func) -> None:
+    """The options a sweep's subcommand shares with the other domain's."""
+    p.add_argument("--strategies", nargs="+", default=["uniform", "active"], choices=STRATEGIES)
+    p.add_argument("--extra", default="", help="more options for every run, e.g. '--restarts 4'")
+    p.add_argument("--out", type=Path, required=True)
+    p.set_defaults(func=func)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -148,18 +156,12 @@ def main() -> None:
     p.add_argument("--modes", type=int, nargs="+", default=[3, 4, 5])
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     p.add_argument("--budgets", type=int, nargs="+", default=[250, 500, 1000, 2000, 4000, 12000])
-    p.add_argument("--strategies", nargs="+", default=["uniform", "active"], choices=STRATEGIES)
-    p.add_argument("--extra", default="", help="more options for every run, e.g. '--restarts 4'")
-    p.add_argument("--out", type=Path, required=True)
-    p.set_defaults(func=nav)
+    _sweep_options(p, nav)
     p = sub.add_parser("robosuite")
     p.add_argument("--tasks", nargs="+", default=["can", "square"])
     p.add_argument("--seeds", type=int, nargs="+", default=[0])
     p.add_argument("--budgets", type=int, nargs="+", default=[50, 100, 200, 400])
-    p.add_argument("--strategies", nargs="+", default=["uniform", "active"], choices=STRATEGIES)
-    p.add_argument("--extra", default="", help="more options for every run, e.g. '--restarts 4'")
-    p.add_argument("--out", type=Path, required=True)
-    p.set_defaults(func=robosuite)
+    _sweep_options(p, robosuite)
     p = sub.add_parser("table")
     p.add_argument("--out", type=Path, required=True)
     p.set_defaults(func=table)

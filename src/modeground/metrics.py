@@ -29,7 +29,8 @@ def balanced_accuracy(success: np.ndarray, predicted: np.ndarray) -> float:
     bool`` by ``predicted: (N,) bool``, over the outcomes present (scikit-learn's
     ``balanced_accuracy_score``, without its warning when one outcome is absent, as in
     a training set of demonstrations alone)."""
-    success, hit = np.asarray(success, bool), np.asarray(predicted, bool) == np.asarray(success, bool)
+    success = np.asarray(success, bool)
+    hit = np.asarray(predicted, bool) == success
     return float(np.mean([hit[success == outcome].mean() for outcome in (False, True) if (success == outcome).any()]))
 
 

@@ -114,6 +114,7 @@ class TrainConfig:
         batches = math.ceil(count / self.batch_size)
         if batches == 0 or self.epochs * batches >= self.min_updates:
             return self
+
         def stretch(epochs: int) -> int:  # epochs * min_updates / (self.epochs * batches), rounded up, exactly
             return -(-epochs * self.min_updates // (self.epochs * batches))
 

@@ -39,8 +39,9 @@ def nav_train_config() -> TrainConfig:
     epochs a spill of the goal can outlast them), its race of 400 updates, the success-weight
     ramp over 800, and L_fail in log space at weight 0.5 (``TrainConfig`` keeps the paper's
     L_fail at weight 1). Smaller sets (``--budget``, images, probe rounds that retrain) keep
-    those 2400 updates (``min_updates``): on 5-mode seeds 10-15 at 1000 oracle calls the
-    60 epochs alone left the median mIoU at 0.883 (docs/label-efficiency.md)."""
+    those 2400 updates (``min_updates``): on 5-mode development seeds 10-15 at 1000 oracle
+    calls with boundary rounds, the median mIoU rose from 0.700 to 0.919 at the default
+    restarts and hypotheses (docs/label-efficiency.md)."""
     return with_failure_loss(TrainConfig(epochs=60, race_epochs=10, anneal_epochs=20, warmup_epochs=5,
                                          min_updates=2400), "log")
 
