@@ -7,8 +7,9 @@ from modeground.errors import InputError
 
 
 def test_a_uniform_budget_is_one_round_of_that_many_replays():
-    config = with_budget(RunConfig(), 1000, "uniform")
+    config = with_budget(RunConfig(), 1000, "uniform", aimed_share=0.3)
     assert (config.replays.count, config.probes.rounds, config.budget) == (1000, 0, 1000)
+    assert config.aimed_limit == 300  # the domain's aimed replays come out of the uniform ones
 
 
 @pytest.mark.parametrize("sampling, aim", [("active", "uncertainty"), ("boundary", "boundary")])
@@ -17,6 +18,7 @@ def test_an_aimed_budget_is_a_uniform_share_then_equal_rounds_that_add_up(sampli
     assert config.probes.aim == aim and config.probes.training == "retrain"
     assert config.probes.budget.count == 200 and config.probes.rounds == 3
     assert config.replays.count == 401  # the remainder stays in the uniform round
+    assert with_budget(RunConfig(), 1001, sampling, aimed_share=0.5).aimed_limit == 400  # one uniform is left
     assert config.replays.count + config.probes.rounds * config.probes.budget.count == 1001
 
 

@@ -115,6 +115,24 @@ def test_a_budget_spent_actively_asks_the_oracle_that_often_and_saves_the_uncert
     assert results["uncertainty"]["grid_entropy_max"] == pytest.approx(float(saved["grid_entropy"].max()))
 
 
+class _NavWithAimedReplays(NavDomain):
+    """Ten extra replays of the demonstrations as the domain's aimed ones, fewer to fit a limit."""
+
+    def aimed_replays(self, demos, seed, limit=None):
+        count = 10 if limit is None else min(10, limit)
+        return {"aimed": self.draw_replays(demos, count, np.random.default_rng(seed))} if count else {}
+
+
+def test_a_budget_includes_the_domain_s_aimed_replays(tmp_path):
+    from modeground.config import with_budget
+
+    domain = _NavWithAimedReplays(generate_task(3, 1))
+    config = with_budget(replace(small_config(), test=None), 100, "uniform", aimed_share=0.08)
+    results = run(domain, replace(config, ablations=()), tmp_path / "run")
+    assert results["oracle_calls_by_stage"] == {"replays": 92, "aimed": 8}  # 8 % of 100, taken from the uniform
+    assert results["oracle_calls"] == 100 and results["aimeds"] == 8
+
+
 def test_outcome_rounds_in_a_domain_that_cannot_foresee_are_refused_before_any_work(tmp_path):
     from modeground.config import with_budget
 

@@ -84,7 +84,9 @@ class RunConfig:
     processes, run by ``executor`` (``serial``, ``process`` or ``ray``; ``address``: a Ray
     cluster's; :class:`~modeground.execute.Executor`); ``part_size``: replays per part
     file of a resumable stage; ``budget``: the total that :func:`with_budget` split into
-    ``replays`` and ``probes``, for the record."""
+    ``replays`` and ``probes``, for the record; ``aimed_limit``: under a budget, the most of
+    its first round the domain's aimed replays may take (:meth:`Domain.aimed_replays`; the
+    uniform replays are the rest; None: no budget, the domain's own count)."""
 
     seed: int = 0
     demos: int = 6
@@ -103,26 +105,35 @@ class RunConfig:
     address: str | None = None
     part_size: int = 16
     budget: int | None = None  # the oracle calls of training replays, as with_budget split them (None: not set)
+    aimed_limit: int | None = None
+
+
+# The most of a budget the domain's aimed replays take: Square's default run's own share (80 of
+# 280); at 100 calls 0.2 and 0.4 tie on development seeds 100-102 (docs/label-efficiency.md).
+AIMED_SHARE = 0.3
 
 
 def with_budget(config: RunConfig, budget: int, sampling: str = "uniform", rounds: int = 3,
-                first_share: float = 0.4) -> RunConfig:
-    """``config`` spending ``budget`` oracle calls on training replays, every one kept: all on
-    uniform perturbations (``sampling="uniform"``), or ``first_share`` of them uniform and
-    the rest in ``rounds`` equal rounds aimed where a committee is unsure (``"active"``)
-    or at the boundaries (``"boundary"``; see :class:`ProbeRounds`), the uniform round
-    taking the remainder. The domain's aimed replays (:meth:`Domain.aimed_replays`) and
-    the held-out test replays are not part of it."""
+                first_share: float = 0.4, aimed_share: float = AIMED_SHARE) -> RunConfig:
+    """``config`` spending ``budget`` oracle calls on training replays, every one kept: all in
+    one round drawn before any training (``sampling="uniform"``), or ``first_share`` of them
+    there and the rest in ``rounds`` equal rounds aimed where a committee is unsure
+    (``"active"``) or at the boundaries (``"boundary"``; see :class:`ProbeRounds`), the
+    first round taking the remainder. The domain's aimed replays (:meth:`Domain.aimed_replays`)
+    take up to ``aimed_share`` of the budget out of the first round, the domain's uniform
+    perturbations the rest. The held-out test replays are not part of it."""
     if sampling not in SAMPLINGS:
         raise InputError(f"option '--sampling' is {sampling!r}; expected one of {', '.join(SAMPLINGS)}")
     if sampling == "uniform":
-        return replace(config, replays=ReplayBudget(count=budget), probes=replace(config.probes, rounds=0),
-                       budget=budget)
-    first = max(1, round(budget * first_share))
-    per_round = (budget - first) // rounds
-    if per_round < 1:
-        raise InputError(f"a budget of {budget} oracle calls leaves no replay for each of {rounds} rounds after "
-                         f"the first {first}; expected a larger '--budget'")
-    probes = replace(config.probes, rounds=rounds, training="retrain", aim=SAMPLINGS[sampling],
-                     budget=ReplayBudget(count=per_round))
-    return replace(config, replays=ReplayBudget(count=budget - per_round * rounds), probes=probes, budget=budget)
+        first, probes = budget, replace(config.probes, rounds=0)
+    else:
+        first = max(1, round(budget * first_share))
+        per_round = (budget - first) // rounds
+        if per_round < 1:
+            raise InputError(f"a budget of {budget} oracle calls leaves no replay for each of {rounds} rounds "
+                             f"after the first {first}; expected a larger '--budget'")
+        first = budget - per_round * rounds
+        probes = replace(config.probes, rounds=rounds, training="retrain", aim=SAMPLINGS[sampling],
+                         budget=ReplayBudget(count=per_round))
+    return replace(config, replays=ReplayBudget(count=first), probes=probes, budget=budget,
+                   aimed_limit=min(round(budget * aimed_share), first - 1))

@@ -119,10 +119,11 @@ class Domain(ABC):
     def draw_replays(self, demos, count: int, rng: np.random.Generator) -> Sequence:
         """``count`` perturbations of the demonstrations, drawn from ``rng``."""
 
-    def aimed_replays(self, demos, seed: int) -> dict[str, Sequence]:
+    def aimed_replays(self, demos, seed: int, limit: int | None = None) -> dict[str, Sequence]:
         """Replays aimed where uniform perturbations seldom reach, drawn before any training,
         by stage name (robosuite: releases pushed aside at the end of each hold); each is
-        trained on with the replays. None by default."""
+        trained on with the replays. ``limit``: the most of them a budget affords (None: the
+        domain's own count). None by default."""
         return {}
 
     def probes(self, predict: Callable[[np.ndarray], np.ndarray], spec: TaskSpec,

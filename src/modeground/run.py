@@ -222,10 +222,14 @@ def _demonstrations(state: RunState, given=None):
 
 
 def _replays(state: RunState) -> TrajectorySet:
-    """The first round: ``config.replays`` perturbed replays of the demonstrations; returns
-    what is trained on (the demonstrations first, where ``config.train_on_demos``)."""
+    """The first round: ``config.replays`` perturbed replays of the demonstrations (under a
+    budget, less the domain's aimed replays); returns what is trained on (the demonstrations
+    first, where ``config.train_on_demos``)."""
     domain, demos, config = state.domain, state.demos, state.config
-    records = collect(state, "replays", lambda n, rng: domain.draw_replays(demos, n, rng), config.replays,
+    budget = config.replays
+    if config.budget is not None:  # the aimed replays are the budget's too
+        budget = replace(budget, count=budget.count - sum(map(len, _aimed_draws(state).values())))
+    records = collect(state, "replays", lambda n, rng: domain.draw_replays(demos, n, rng), budget,
                       stream(config.seed, "replays"), state.out / f"replays{domain.record_suffix}")
     data, demo_set = domain.trajectories(records), domain.trajectories(demos)
     trained = TrajectorySet.concatenate([demo_set, data]) if config.train_on_demos else data
@@ -266,7 +270,7 @@ def _aimed_replays(state: RunState) -> None:
     """The domain's replays aimed before any training (:meth:`Domain.aimed_replays`), each
     trained on with the replays."""
     domain = state.domain
-    for name, draws in domain.aimed_replays(state.demos, state.config.seed).items():
+    for name, draws in _aimed_draws(state).items():
         path = state.out / "probes" / f"{name}{domain.record_suffix}"
         records = collect(state, name, lambda count, rng, draws=draws: draws, None, None, path)
         aimed = domain.trajectories(records) if records is not None else None
@@ -275,6 +279,10 @@ def _aimed_replays(state: RunState) -> None:
                               f"{name}_seconds": state.log.get(name)})
         if aimed is not None:
             state.data = TrajectorySet.concatenate([state.data, aimed])
+
+
+def _aimed_draws(state: RunState) -> dict[str, Sequence]:
+    return state.domain.aimed_replays(state.demos, state.config.seed, state.config.aimed_limit)
 
 
 def collect(state: RunState, stage: str, draw: Callable[[int | None, np.random.Generator], Sequence],

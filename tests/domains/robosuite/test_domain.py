@@ -97,6 +97,8 @@ def test_push_release_stage_replays_releases_at_the_end_of_the_hold(lift, tmp_pa
     assert again.results["push_releases"] == 4
     none = _with_sim(lift, RobosuiteSettings())
     assert none.aimed_replays(demos, 0) == {}
+    assert len(domain.aimed_replays(demos, 0, limit=3)["push_release"]) == 2  # a budget's limit: 1 per demo
+    assert domain.aimed_replays(demos, 0, limit=1) == {}
 
 
 @pytest.mark.robosuite

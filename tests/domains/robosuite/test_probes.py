@@ -82,6 +82,11 @@ def test_release_probes_sit_around_the_mode_changes_made_while_holding():
     assert all(probe.kind == "gripper" and 5 <= probe.toggle_steps < 30 for _, probe in plan)
     assert plan == plan_release_probes([path, never], modes, config, (5, 30), seed=0)
     assert plan != plan_release_probes([path, never], modes, config, (5, 30), seed=1)
+    two_changes = modes.copy()
+    two_changes[0, 70:85] = 0  # a second change inside the hold, at 70
+    counted = plan_release_probes([path, never], two_changes, ProbeConfig(half_width=5), (5, 30), seed=0, count=7)
+    near_70 = sum(probe.toggle_start > 60 for _, probe in counted)
+    assert len(counted) == 7 and near_70 in (3, 4)  # a budget's count, shared by the changes
     # a change two steps into the hold: the probes before it are clipped to the hold, and
     # every probe is a release as the outcome loss reads it
     modes[0, :32], modes[0, 32:] = 1, 2

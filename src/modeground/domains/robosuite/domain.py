@@ -189,12 +189,16 @@ class RobosuiteDomain(Domain):
     def draw_replays(self, demos, count: int, rng: np.random.Generator) -> list:
         return plan_replays(self.paths(demos), count, self.sim.scene.table_z, self.config.replay, rng)
 
-    def aimed_replays(self, demos, seed: int) -> dict[str, list]:
-        """Push releases at the end of each hold (``probes.push_releases`` per demonstration)."""
-        if not self.config.probes.push_releases:
+    def aimed_replays(self, demos, seed: int, limit: int | None = None) -> dict[str, list]:
+        """Push releases at the end of each hold: ``probes.push_releases`` per demonstration,
+        or as many fewer as keep them within ``limit``."""
+        per_demo = self.config.probes.push_releases
+        if limit is not None:
+            per_demo = min(per_demo, limit // max(1, len(demos)))
+        if not per_demo:
             return {}
-        return {"push_release": plan_push_releases(self.paths(demos), self.config.probes, self.config.replay,
-                                                   seed=(seed, 0))}
+        return {"push_release": plan_push_releases(self.paths(demos), replace(self.config.probes,
+                                                   push_releases=per_demo), self.config.replay, seed=(seed, 0))}
 
     def uncertain_replays(self, uncertainty, spec: TaskSpec, demos):
         """Uniform replays drawn ``UNCERTAIN_POOL`` times over, of which those acting where
@@ -204,10 +208,15 @@ class RobosuiteDomain(Domain):
                                   self.config.replay)
 
     def probes(self, predict, spec: TaskSpec, demos):
-        """Releases around each mode change of the grounding's segmentation of the demonstrations."""
+        """Releases around each mode change of the grounding's segmentation of the demonstrations
+        (``count`` of them, where given; uniform replays where no change falls in a hold)."""
         modes = predict(self.trajectories(demos).states)
-        return lambda count, rng: plan_release_probes(self.paths(demos), modes, self.config.probes,
-                                                      self.config.replay.gripper_steps, seed=rng)
+
+        def draw(count, rng):
+            plan = plan_release_probes(self.paths(demos), modes, self.config.probes, self.config.replay.gripper_steps,
+                                       seed=rng, count=count)
+            return plan if plan or not count else self.draw_replays(demos, count, rng)
+        return draw
 
     def replay(self, demos, draws) -> list[Episode]:
         paths = self.paths(demos)

@@ -57,26 +57,33 @@ def mode_changes(modes: np.ndarray) -> np.ndarray:
     return np.flatnonzero(modes[1:] != modes[:-1]) + 1
 
 
-def plan_release_probes(paths: list[Path], modes: np.ndarray, config: ProbeConfig,
-                        toggle_steps: tuple[int, int], seed) -> list[tuple[int, Perturbation]]:
+def plan_release_probes(paths: list[Path], modes: np.ndarray, config: ProbeConfig, toggle_steps: tuple[int, int],
+                        seed, count: int | None = None) -> list[tuple[int, Perturbation]]:
     """(demo index, perturbation) pairs: ``config.per_boundary`` releases around each mode
-    change inside the demonstration's :func:`held_span`, their starts clipped to it.
+    change inside the demonstration's :func:`held_span` (or ``count`` in all, shared as
+    evenly as they go, the remainder at random changes), their starts clipped to it.
 
     ``modes: (N, T) int`` the classifier's modes of the demonstrations (padding past each
     path's length is ignored); ``toggle_steps``: the range of a toggle's length, as in
     ``ReplayConfig.gripper_steps``; ``seed``: anything ``np.random.default_rng`` takes."""
     rng = np.random.default_rng(seed)
-    plan = []
+    changes = []
     for demo, path in enumerate(paths):
         first, last = held_span(path)
-        for change in mode_changes(np.asarray(modes[demo, :len(path)])):
-            if not first <= change <= last:
-                continue
-            for _ in range(config.per_boundary):
-                start = int(np.clip(rng.integers(change - config.half_width, change + config.half_width + 1),
-                                    first, last))
-                plan.append((demo, Perturbation(kind="gripper", toggle_start=start,
-                                                toggle_steps=int(rng.integers(*toggle_steps)))))
+        changes += [(demo, change, first, last) for change in mode_changes(np.asarray(modes[demo, :len(path)]))
+                    if first <= change <= last]
+    if count is None:
+        per_change = np.full(len(changes), config.per_boundary)
+    else:
+        per_change = np.full(len(changes), count // max(1, len(changes)))
+        per_change[rng.permutation(len(changes))[:count % max(1, len(changes))]] += 1
+    plan = []
+    for (demo, change, first, last), releases in zip(changes, per_change):
+        for _ in range(releases):
+            start = int(np.clip(rng.integers(change - config.half_width, change + config.half_width + 1),
+                                first, last))
+            plan.append((demo, Perturbation(kind="gripper", toggle_start=start,
+                                            toggle_steps=int(rng.integers(*toggle_steps)))))
     return plan
 
 
