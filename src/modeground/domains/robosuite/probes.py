@@ -75,8 +75,9 @@ def plan_release_probes(paths: list[Path], modes: np.ndarray, config: ProbeConfi
     if count is None:
         per_change = np.full(len(changes), config.per_boundary)
     else:
-        per_change = np.full(len(changes), count // max(1, len(changes)))
-        per_change[rng.permutation(len(changes))[:count % max(1, len(changes))]] += 1
+        each, remainder = divmod(count, max(1, len(changes)))
+        per_change = np.full(len(changes), each)
+        per_change[rng.permutation(len(changes))[:remainder]] += 1
     plan = []
     for (demo, change, first, last), releases in zip(changes, per_change):
         for _ in range(releases):
