@@ -1,4 +1,4 @@
-"""What arm domains share: release and impulse onsets in the trajectory layout."""
+"""What arm domains share: release, impulse and stop onsets in the trajectory layout."""
 
 from types import SimpleNamespace
 
@@ -7,7 +7,7 @@ import pytest
 
 from modeground.errors import InputError
 from modeground.manipulation.grounding import require_successful, successful_demonstrations, trajectory_set
-from modeground.manipulation.paths import motion_onset, release_onset
+from modeground.manipulation.paths import motion_onset, release_onset, stop_onset
 
 CLOSED, OPEN = 1.0, -1.0
 
@@ -37,6 +37,16 @@ def test_impulse_onsets_join_the_layout_only_when_asked():
     assert trajectory_set(("a", "b"), [impulse, detour]).perturbations == ("", "")
     laid_out = trajectory_set(("a", "b"), [impulse, detour], motions=True)
     assert laid_out.perturbations == ("impulse", "") and laid_out.perturbed_steps.tolist() == [[13, 14], [0, 0]]
+
+
+def test_a_stop_s_onset_is_where_it_came_to_rest_and_a_release_keeps_its_own():
+    stopped = episode([OPEN] * 30, kind="stop", start=18)
+    released = episode([OPEN] * 10 + [CLOSED] * 25 + [OPEN] * 5, kind="gripper", toggle_start=35, toggle_steps=5)
+    assert stop_onset(stopped) == ("stop", 29, 30) and stop_onset(released) == ("", 0, 0)
+    assert trajectory_set(("a", "b"), [stopped, released]).perturbations == ("", "gripper release")
+    laid_out = trajectory_set(("a", "b"), [stopped, released], stops=True)
+    assert laid_out.perturbations == ("stop", "gripper release")
+    assert laid_out.perturbed_steps.tolist() == [[29, 30], [35, 40]]
 
 
 def test_demonstrations_are_the_first_successful_attempts_and_a_failing_demonstrator_is_named():

@@ -16,6 +16,7 @@ from modeground.manipulation.paths import (
     pick_uncertain,
     plan_replays,
     release_onset,
+    stop_onset,
 )
 
 UNCERTAIN_POOL = 10  # uniform candidates drawn per replay that active sampling keeps
@@ -42,13 +43,14 @@ def manipulation_train_config(push_releases: int = 0) -> TrainConfig:
 
 
 def trajectory_set(feature_names: tuple[str, ...], episodes: list, travel_steps: int = GRIPPER_TRAVEL_STEPS,
-                   motions: bool = False) -> TrajectorySet:
+                   motions: bool = False, stops: bool = False) -> TrajectorySet:
     """Episodes (each with ``features (T, D)`` in ``feature_names`` order, ``success``,
     and what :func:`~modeground.manipulation.paths.release_onset` reads) as a trajectory
     set: padded to the longest episode by repeating each last row, ``lengths`` marking the
     real steps, a gripper release's onset recorded for the outcome loss (``travel_steps``:
     the gripper's time to close, as :func:`~modeground.manipulation.paths.release_onset` reads it);
-    with ``motions``, a detour's or impulse's onset too (:func:`~modeground.manipulation.paths.motion_onset`)."""
+    with ``motions``, a detour's or impulse's onset too (:func:`~modeground.manipulation.paths.motion_onset`);
+    with ``stops``, where a ``stop`` replay came to rest (:func:`~modeground.manipulation.paths.stop_onset`)."""
     lengths = np.array([len(e) for e in episodes], dtype=np.int64)
     states = np.zeros((len(episodes), lengths.max(), len(feature_names)), dtype=np.float32)
     for i, episode in enumerate(episodes):
@@ -58,6 +60,8 @@ def trajectory_set(feature_names: tuple[str, ...], episodes: list, travel_steps:
     onsets = [release_onset(e, travel_steps) for e in episodes]
     if motions:
         onsets = [onset if onset[0] else motion_onset(e) for onset, e in zip(onsets, episodes)]
+    if stops:
+        onsets = [onset if onset[0] else stop_onset(e) for onset, e in zip(onsets, episodes)]
     return TrajectorySet(states, success, lengths, feature_names, tuple(kind for kind, _, _ in onsets),
                          np.array([span for _, *span in onsets], dtype=np.int64).reshape(-1, 2))
 

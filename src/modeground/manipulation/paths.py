@@ -257,3 +257,13 @@ def motion_onset(episode) -> tuple[str, int, int]:
     if p.get("kind") not in MOTIONS or not 0 <= began < len(episode):
         return "", 0, 0
     return p["kind"], began, began + 1
+
+
+def stop_onset(episode) -> tuple[str, int, int]:
+    """Where a ``stop`` replay came to rest, for the outcome loss: ``("stop", T - 1, T)``, its
+    last step (the hand held at the stop point; the task is done there or it is not), else
+    ``("", 0, 0)``."""
+    p = episode.attrs.get("perturbation") or {}
+    if p.get("kind") != "stop":
+        return "", 0, 0
+    return "stop", len(episode) - 1, len(episode)

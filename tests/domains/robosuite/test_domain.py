@@ -11,12 +11,12 @@ import pytest
 import modeground.run as run_module
 from modeground.config import RunConfig
 from modeground.domains.robosuite.domain import ABLATIONS, RobosuiteDomain, RobosuiteSettings
-from modeground.domains.robosuite.probes import ProbeConfig, plan_release_probes
 from modeground.domains.robosuite.replay import path_of
 from modeground.errors import InputError
 from modeground.execute import Executor, replay_to_file
 from modeground.grounding.fit import Grounding
 from modeground.manipulation.paths import ReplayConfig, perturbation_span, release_onset
+from modeground.manipulation.probes import ProbeConfig, plan_release_probes
 from modeground.run import RunState, StageLog, check_run_folder, plan, run_settings, stream
 from modeground.segmented import SegmentedDemos
 

@@ -17,6 +17,7 @@ from modeground.cli_support import (
     EXECUTOR_OPTION,
     HYPOTHESES_OPTION,
     MODEL_OPTION,
+    PROBE_ROUNDS_OPTION,
     RESTARTS_OPTION,
     RUN_OUT_OPTION,
     SAMPLING_OPTION,
@@ -49,6 +50,7 @@ def run_metaworld(task: str = typer.Option(..., help=", ".join(TASKS)), seed: in
                   workers: Optional[int] = typer.Option(None, min=1, help="simulator processes for the replays "
                                                         f"(default {METAWORLD_RUN.workers})"),
                   executor: str = EXECUTOR_OPTION, address: Optional[str] = ADDRESS_OPTION,
+                  probe_rounds: int = PROBE_ROUNDS_OPTION,
                   ablations: Optional[str] = typer.Option(None, help=ABLATIONS_HELP + " (default all)"),
                   motion_onsets: Optional[bool] = typer.Option(None, help="the outcome loss also learns where "
                                                                "pushing the hand off its path and back succeeds, "
@@ -71,11 +73,12 @@ def run_metaworld(task: str = typer.Option(..., help=", ".join(TASKS)), seed: in
     from modeground.errors import InputError
 
     with user_errors():
-        if budget is not None and replays:
-            raise InputError("give either '--budget' or '--replays'")
+        if budget is not None and (replays or probe_rounds):
+            raise InputError("give either '--budget' or '--replays'/'--probe-rounds'")
         domain = MetaWorldDomain(MetaWorldSettings.for_task(task, motion_onsets))
         config = MetaWorldDomain.run_config(seed)
-        config = replace(config, replays=replace(config.replays, count=replays or config.replays.count))
+        config = replace(config, replays=replace(config.replays, count=replays or config.replays.count),
+                         probes=replace(config.probes, rounds=probe_rounds))
         config = finish_run_config(config, domain, seed, ablations=ablations, epochs=epochs, hypotheses=hypotheses,
                                     restarts=restarts, backend=backend, model=model, base_url=base_url,
                                     demos_file=demos_file, spec=spec, workers=workers, demos=demos,

@@ -31,6 +31,7 @@ from modeground.manipulation.grounding import (
     trajectory_set,
 )
 from modeground.manipulation.paths import KINDS, ReplayConfig, plan_replays
+from modeground.manipulation.probes import ProbeConfig, release_probe_draws
 from modeground.spec import TaskSpec
 
 TABLE_Z = 0.0  # the table's top in Meta-World's world frame: detour points stay 2 cm above it
@@ -56,11 +57,14 @@ class MetaWorldSettings:
     its path and back) succeeds, besides where letting go does (the task's default,
     :meth:`for_task`: on the development seeds 100 and 101 it raised hammer's accuracy from
     0.669 and 0.678 to 0.926 and 0.704, and lowered assembly's from 0.627 and 0.617 to
-    0.34 and 0.275)."""
+    0.34 and 0.275); ``probes``: the release probes of a run's probe rounds (robosuite's,
+    :mod:`modeground.manipulation.probes`)."""
 
     task: str = "pick-place-v3"
     replay: ReplayConfig = field(default_factory=ReplayConfig)
     motion_onsets: bool = False
+    stop_onsets: bool = False
+    probes: ProbeConfig = field(default_factory=ProbeConfig)
 
     def __post_init__(self) -> None:
         get_task(self.task)
@@ -151,6 +155,15 @@ class MetaWorldDomain(Domain):
         return aim_by_uncertainty(self.paths(demos), self.trajectories(demos), uncertainty, TABLE_Z,
                                   self.config.replay)
 
+    def probes(self, predict, spec: TaskSpec, demos):
+        """Releases around each mode change of the grounding's segmentation of the
+        demonstrations inside a hold (:func:`~modeground.manipulation.probes.release_probe_draws`),
+        counted from the Sawyer's closing time."""
+        return release_probe_draws(self.paths(demos), predict(self.trajectories(demos).states), self.config.probes,
+                                   self.config.replay.gripper_steps,
+                                   lambda count, rng: self.draw_replays(demos, count, rng),
+                                   GRIPPER_TRAVEL_STEPS)
+
     def replay(self, demos, draws) -> list[Episode]:
         from modeground.domains.metaworld.rollouts import replay
 
@@ -161,7 +174,8 @@ class MetaWorldDomain(Domain):
         """Padded by each last row; a gripper release's onset recorded for the outcome loss,
         counted once the Sawyer's fingers have had time to close (``GRIPPER_TRAVEL_STEPS``),
         and an impulse's where ``motion_onsets``."""
-        return trajectory_set(self.task.feature_names, records, GRIPPER_TRAVEL_STEPS, self.config.motion_onsets)
+        return trajectory_set(self.task.feature_names, records, GRIPPER_TRAVEL_STEPS, self.config.motion_onsets,
+                              self.config.stop_onsets)
 
     def actions(self, records: list[Episode]) -> np.ndarray:
         return padded_actions(records)

@@ -20,7 +20,6 @@ from modeground.domains.robosuite.cameras import OBSERVATIONS, SceneCamera
 from modeground.domains.robosuite.dataset import episode_to_trajectory, load_episodes, true_modes
 from modeground.domains.robosuite.episode import Episode
 from modeground.domains.robosuite.policies import PolicySettings
-from modeground.domains.robosuite.probes import ProbeConfig, plan_push_releases, plan_release_probes
 from modeground.domains.robosuite.replay import path_of
 from modeground.domains.robosuite.replay import replay as replay_one
 from modeground.domains.robosuite.sim import CONTROL_FREQ
@@ -39,6 +38,7 @@ from modeground.manipulation.grounding import (
 )
 from modeground.manipulation.paths import KINDS, ReplayConfig, plan_replays
 from modeground.manipulation.paths import Path as ReplayPath
+from modeground.manipulation.probes import ProbeConfig, plan_push_releases, release_probe_draws
 from modeground.spec import TaskSpec
 
 
@@ -209,14 +209,10 @@ class RobosuiteDomain(Domain):
 
     def probes(self, predict, spec: TaskSpec, demos):
         """Releases around each mode change of the grounding's segmentation of the demonstrations
-        (``count`` of them, where given; uniform replays where no change falls in a hold)."""
-        modes = predict(self.trajectories(demos).states)
-
-        def draw(count, rng):
-            plan = plan_release_probes(self.paths(demos), modes, self.config.probes, self.config.replay.gripper_steps,
-                                       seed=rng, count=count)
-            return plan if plan or not count else self.draw_replays(demos, count, rng)
-        return draw
+        (:func:`~modeground.manipulation.probes.release_probe_draws`)."""
+        return release_probe_draws(self.paths(demos), predict(self.trajectories(demos).states), self.config.probes,
+                                   self.config.replay.gripper_steps,
+                                   lambda count, rng: self.draw_replays(demos, count, rng))
 
     def replay(self, demos, draws) -> list[Episode]:
         paths = self.paths(demos)

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 
 from modeground.domains.robosuite.episode import Episode
-from modeground.domains.robosuite.probes import ProbeConfig, plan_push_releases, plan_release_probes
 from modeground.manipulation.paths import (
     Path,
     Perturbation,
@@ -15,6 +14,7 @@ from modeground.manipulation.paths import (
     plan_replays,
     release_onset,
 )
+from modeground.manipulation.probes import ProbeConfig, plan_push_releases, plan_release_probes
 
 
 def _toggled(gripper: list[float], **perturbation) -> Episode:
@@ -97,6 +97,27 @@ def test_release_probes_sit_around_the_mode_changes_made_while_holding():
         commands[probe.toggle_start:probe.toggle_start + probe.toggle_steps] = [opened] * probe.toggle_steps
         replayed = _toggled(commands, kind="gripper", toggle_start=probe.toggle_start, toggle_steps=probe.toggle_steps)
         assert release_onset(replayed)[:2] == ("gripper release", probe.toggle_start)
+
+
+def test_final_stops_sit_around_the_change_into_the_mode_a_demonstration_ends_in():
+    opened, closed = -1.0, 1.0
+    path = Path(np.zeros((100, 3)), np.tile(np.eye(3), (100, 1, 1)), np.array([opened] * 20 + [closed] * 80),
+                np.zeros(4))
+    modes = np.zeros((1, 100), dtype=int)
+    modes[0, 40:60], modes[0, 60:90], modes[0, 90:] = 1, 2, 3  # the hold, from 30, holds all three changes
+    plain = plan_release_probes([path], modes, ProbeConfig(per_boundary=10, half_width=5), (5, 30), seed=0)
+    assert len(plain) == 30 and all(p.kind == "gripper" for _, p in plain)
+    config = ProbeConfig(per_boundary=10, half_width=5, final_stops=True)
+    plan = plan_release_probes([path], modes, config, (5, 30), seed=0)
+    stops = np.array([p.start for _, p in plan if p.kind == "stop"])
+    assert len(plan) == 40 and len(stops) == 10 and stops.min() >= 85 and stops.max() <= 98  # clipped to the path
+    assert len(set(stops)) > 3
+    counted = plan_release_probes([path], modes, config, (5, 30), seed=0, count=8)
+    assert len(counted) == 8 and sum(p.kind == "stop" for _, p in counted) == 2  # 8 over four changes
+    back = modes.copy()
+    back[0, 95:] = 2  # it ends in mode 2: the stops go around the last change into it, at 95
+    stops = [p.start for _, p in plan_release_probes([path], back, config, (5, 30), seed=0) if p.kind == "stop"]
+    assert min(stops) >= 90
 
 
 def test_push_releases_sit_at_the_end_of_each_hold():
