@@ -75,7 +75,7 @@ SPEC_HELP = "a task spec file to use instead of asking the LLM"
 
 def train_config(seed: int, epochs: Optional[int], hypotheses: Optional[int], base=None,
                   failure_loss: Optional[str] = None, restarts: Optional[int] = None,
-                  initial_mode_prior: Optional[float] = None):
+                  initial_mode_prior: Optional[float] = None, outcome_weight: Optional[float] = None):
     """``base`` (default: ``TrainConfig()``, what ``modeground train`` uses) with the command's overrides."""
     from dataclasses import replace
 
@@ -95,6 +95,8 @@ def train_config(seed: int, epochs: Optional[int], hypotheses: Optional[int], ba
         config = replace(config, restarts=restarts)
     if initial_mode_prior is not None:
         config = replace(config, weights=replace(config.weights, initial_mode_prior=initial_mode_prior))
+    if outcome_weight is not None:
+        config = replace(config, weights=replace(config.weights, outcome=outcome_weight))
     return config
 
 
@@ -117,7 +119,7 @@ def ablation_names(value: Optional[str], domain) -> tuple[str, ...]:
 def finish_run_config(config, domain, seed: int, *, ablations: Optional[str], epochs, hypotheses, restarts,
                        failure_loss=None, backend: str, model, base_url, demos_file, spec, workers=None, demos=None,
                        budget=None, sampling="uniform", sampling_rounds=3, uncertainty="auto", executor="process",
-                       address=None, initial_mode_prior=None):
+                       address=None, initial_mode_prior=None, outcome_weight=None):
     """The domain's defaults (``config``) with the options a user gave; a ``budget`` replaces
     the domain's replay counts and probe rounds (:func:`modeground.config.with_budget`)."""
     from dataclasses import replace
@@ -132,7 +134,7 @@ def finish_run_config(config, domain, seed: int, *, ablations: Optional[str], ep
         raise InputError(f"option '--sampling {sampling}' splits a '--budget'; give one")
 
     changes = {"train": train_config(seed, epochs, hypotheses, config.train, failure_loss, restarts,
-                                     initial_mode_prior),
+                                     initial_mode_prior, outcome_weight),
                "llm": LLMConfig(backend=backend, model=model, base_url=base_url),
                "demos_file": str(demos_file) if demos_file else None, "spec_file": str(spec) if spec else None,
                "executor": executor, "address": address}

@@ -96,8 +96,8 @@ def plan_release_probes(paths: list[Path], modes: np.ndarray, config: ProbeConfi
         for _ in range(probes):
             start = int(np.clip(rng.integers(change - config.half_width, change + config.half_width + 1),
                                 first, last))
-            plan.append((demo, Perturbation(kind="stop", start=start) if kind == "stop" else
-                         Perturbation(kind="gripper", toggle_start=start, toggle_steps=int(rng.integers(*toggle_steps)))))
+            plan.append((demo, Perturbation(kind="stop", start=start) if kind == "stop" else Perturbation(
+                kind="gripper", toggle_start=start, toggle_steps=int(rng.integers(*toggle_steps)))))
     return plan
 
 

@@ -9,7 +9,9 @@ import pytest
 
 from modeground.domains.metaworld.domain import MetaWorldDomain, MetaWorldSettings
 from modeground.domains.metaworld.episode import load_episodes
+from modeground.domains.metaworld.rollouts import GRIPPER_TRAVEL_STEPS
 from modeground.manipulation.grounding import ABLATIONS
+from modeground.manipulation.probes import ProbeConfig
 from modeground.segmented import SegmentedDemos
 
 
@@ -28,6 +30,39 @@ def test_replays_are_the_same_in_a_worker_as_here(pick_place):
     assert data.states.shape == (4, max(len(r) for r in here), 16)
     assert data.success.tolist() == [r.success for r in here]
     assert domain.ground_truth().modes(here).shape == data.states.shape[:2]
+
+
+@pytest.mark.metaworld
+def test_probes_let_go_in_the_hold_and_stop_around_the_change_into_the_last_mode(pick_place):
+    sim, demos = pick_place
+    domain = MetaWorldDomain(MetaWorldSettings(stop_onsets=True, probes=ProbeConfig(per_boundary=2, final_stops=True)))
+    domain._sim = sim
+    truth = domain.ground_truth().modes(demos)  # a grounding that segments as the simulator does
+    plan = domain.probes(lambda states: truth, None, demos)(None, np.random.default_rng(0))
+    for demo, probe in plan:
+        changes = np.flatnonzero(truth[demo, 1:len(demos[demo])] != truth[demo, :len(demos[demo]) - 1]) + 1
+        if probe.kind == "stop":
+            assert abs(probe.start - changes[-1]) <= ProbeConfig().half_width
+        else:  # counted from the Sawyer's closing time, not the Panda's
+            assert probe.kind == "gripper"
+            assert probe.toggle_start >= np.flatnonzero(demos[demo].actions[:, 3] > 0)[0] + GRIPPER_TRAVEL_STEPS
+    kinds = [probe.kind for _, probe in plan]
+    assert kinds.count("stop") == 2 * len(demos) and kinds.count("gripper") >= 2
+    picked = [next(x for x in plan if x[1].kind == kind) for kind in ("gripper", "stop")]
+    replays = domain.trajectories(domain.replay(demos, picked))
+    assert replays.perturbations == ("gripper release", "stop")
+    assert replays.perturbed_steps[1, 0] == replays.lengths[1] - 1  # where the stop came to rest
+
+
+def test_stop_probes_need_probe_rounds(tmp_path):
+    from typer.testing import CliRunner
+
+    from modeground.cli import app
+
+    result = CliRunner().invoke(app, ["run", "metaworld", "--task", "assembly-v3", "--stop-probes", "--out",
+                                       str(tmp_path / "run")])
+    assert not (tmp_path / "run").exists()
+    assert result.exit_code == 2 and "'--stop-probes' places stops in probe rounds" in " ".join(result.output.split())
 
 
 @pytest.mark.metaworld

@@ -51,12 +51,21 @@ def run_metaworld(task: str = typer.Option(..., help=", ".join(TASKS)), seed: in
                                                         f"(default {METAWORLD_RUN.workers})"),
                   executor: str = EXECUTOR_OPTION, address: Optional[str] = ADDRESS_OPTION,
                   probe_rounds: int = PROBE_ROUNDS_OPTION,
+                  stop_probes: bool = typer.Option(False, help="the outcome loss also learns where halting a replay "
+                                                   "succeeds, and each probe round adds stops around the "
+                                                   "grounding's change into the last mode"),
                   ablations: Optional[str] = typer.Option(None, help=ABLATIONS_HELP + " (default all)"),
                   motion_onsets: Optional[bool] = typer.Option(None, help="the outcome loss also learns where "
                                                                "pushing the hand off its path and back succeeds, "
                                                                "not only letting go (default: hammer's on, else off)"),
                   epochs: Optional[int] = EPOCHS_OPTION, hypotheses: Optional[int] = HYPOTHESES_OPTION,
                   restarts: Optional[int] = RESTARTS_OPTION,
+                  initial_mode_prior: Optional[float] = typer.Option(
+                      None, min=0.0, help="weight of the prior that a state no label reaches is in the first mode "
+                      f"(default {METAWORLD_RUN.train.weights.initial_mode_prior})"),
+                  outcome_weight: Optional[float] = typer.Option(
+                      None, min=0.0, help="weight of the outcome loss "
+                      f"(default {METAWORLD_RUN.train.weights.outcome})"),
                   budget: Optional[int] = BUDGET_OPTION, sampling: str = SAMPLING_OPTION,
                   sampling_rounds: int = SAMPLING_ROUNDS_OPTION, uncertainty: str = UNCERTAINTY_OPTION,
                   spec: Optional[Path] = SPEC_OPTION,
@@ -71,11 +80,16 @@ def run_metaworld(task: str = typer.Option(..., help=", ".join(TASKS)), seed: in
 
     from modeground.domains.metaworld.domain import MetaWorldSettings
     from modeground.errors import InputError
+    from modeground.manipulation.probes import ProbeConfig
 
     with user_errors():
         if budget is not None and (replays or probe_rounds):
             raise InputError("give either '--budget' or '--replays'/'--probe-rounds'")
-        domain = MetaWorldDomain(MetaWorldSettings.for_task(task, motion_onsets))
+        if stop_probes and not probe_rounds and sampling != "boundary":
+            raise InputError("'--stop-probes' places stops in probe rounds; give '--probe-rounds' or "
+                             "'--budget' with '--sampling boundary'")
+        domain = MetaWorldDomain(MetaWorldSettings.for_task(task, motion_onsets, stop_onsets=stop_probes,
+                                                            probes=ProbeConfig(final_stops=stop_probes)))
         config = MetaWorldDomain.run_config(seed)
         config = replace(config, replays=replace(config.replays, count=replays or config.replays.count),
                          probes=replace(config.probes, rounds=probe_rounds))
@@ -84,6 +98,7 @@ def run_metaworld(task: str = typer.Option(..., help=", ".join(TASKS)), seed: in
                                     demos_file=demos_file, spec=spec, workers=workers, demos=demos,
                                     executor=executor, address=address,
                                     budget=budget, sampling=sampling, sampling_rounds=sampling_rounds,
-                                    uncertainty=uncertainty)
+                                    uncertainty=uncertainty, initial_mode_prior=initial_mode_prior,
+                                    outcome_weight=outcome_weight)
         results = run_with_progress(domain, config, out)
     print_run(results, out, ("mode_accuracy", "replay_success_fraction"), "mode_accuracy", "_accuracy")
