@@ -478,9 +478,11 @@ def _fine_tune_rounds(state: RunState) -> None:
             continue
         tick = state.tick(f"refine {round_}", config.probes.fine_tune.epochs)
         training = training_with_camera(config.train, grounding.spec, grounding.camera)
+        controls = state.data.select_features(training.dynamics_controls).states if training.dynamics_controls \
+            else None
         model, losses = fine_tune(grounding.model, state.data.select_features(grounding.columns), feasibility,
                                   training, config.probes.fine_tune, progress=tick, workdir=done / "fine_tune",
-                                  resume=True, camera=grounding.camera)
+                                  resume=True, camera=grounding.camera, controls=controls)
         grounding = replace(grounding, model=model)
         records.append({"replays": len(state.data), "seconds": time.perf_counter() - round_started,
                         "oracle_calls": state.log.get(f"probes {round_}", "oracle_calls"), "final_losses": losses})

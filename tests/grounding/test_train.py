@@ -76,6 +76,32 @@ def test_training_dynamics_loss_pairs_each_change_with_the_next_and_skips_paddin
     assert dyn.item() == pytest.approx(0.0, abs=1e-10)
 
 
+def test_with_controls_psi_reads_the_hand_s_change_over_the_step_it_predicts():
+    # an object carried by an accelerating hand (s = t^2): its next change equals the hand's
+    # change over the same step, which the hand's last change (the paper's input) misses
+    from modeground.data import TrajectorySet
+    from modeground.grounding.train import _Batchable
+
+    hand = (np.arange(10, dtype=np.float32) ** 2)[None, :, None]
+    data = TrajectorySet(np.concatenate([hand, 0.5 * hand], axis=-1), np.array([True]), np.array([10]), ("hand", "obj"))
+    batch = _Batchable.of(data.select_features(("obj",)), torch.device("cpu"), with_deltas=True,
+                          controls=data.select_features(("hand",)).states)
+    assert batch.controls.shape == (1, 9, 1) and batch.deltas.shape == (1, 9, 1)
+    model = ModeClassifier(ClassifierConfig(1, 1, (4,)))
+    psi = DynamicsModel(heads=1, num_modes=1, dim=1, with_state=False, controls=1)
+    assert psi.weight.shape == (1, 1, 1, 1) and psi.weight.abs().sum() == 0  # "stays where it is" at first
+
+    def dyn():
+        return batch.losses(model, torch.zeros(1, 1), LossWeights(dynamics=1.0), dynamics=psi)["dyn"].item()
+
+    assert dyn() == pytest.approx(float((batch.deltas[0, 1:9] ** 2).mean()), rel=1e-6)  # steps 1..T-2
+    with torch.no_grad():  # both changes normalised by their spread: "moves with the hand" is a weight of 1
+        psi.weight.fill_(1.0)
+    assert dyn() == pytest.approx(0.0, abs=1e-10)
+    single = psi.keep_head(0)
+    assert single.controls == 1 and torch.equal(single.weight, psi.weight)
+
+
 def test_dynamics_loss_does_not_depend_on_the_sign_each_quaternion_is_written_in():
     # q and -q are one rotation: a turn about z written with random signs after the first step
     # has the changes of the same turn written with one sign (the paper's psi sees changes alone)

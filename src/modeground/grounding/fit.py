@@ -89,6 +89,7 @@ def fit_grounding(spec: TaskSpec, data: TrajectorySet, config: TrainConfig, out:
     full_names = data.feature_names
     spec, data, config = ablate(ablation, spec, data, config)
     config = training_with_camera(config, spec, camera)
+    controls = data.select_features(config.dynamics_controls).states if config.dynamics_controls else None
     if camera is None:
         data = data.select_features(spec.features)
     if ablation == "kmeans":
@@ -99,7 +100,7 @@ def fit_grounding(spec: TaskSpec, data: TrajectorySet, config: TrainConfig, out:
         summary = {"train_seconds": time.perf_counter() - started, "num_modes": spec.num_modes}
     else:
         model, summary = train_classifier(data, spec.feasibility_matrix(), config, workdir=out, resume=resume,
-                                          progress=progress, camera=camera)
+                                          progress=progress, camera=camera, controls=controls)
         model.save(out)
         summary["num_modes"] = spec.num_modes
         write_json_atomic(out / "train.json", {"config": asdict(config), "spec": spec.to_dict(),

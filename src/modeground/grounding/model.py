@@ -137,21 +137,30 @@ class DynamicsModel(nn.Module):
     before" (A = I, B = 0, c = 0), so modes differ where motion changes: an object that
     starts moving with the hand, a gripper that stops closing on it.
 
-    ``weight (A): (H, K, D, D)``, ``state_weight (B): (H, K, D, D)`` or None, ``bias (c):
-    (H, K, D)``; used in training only."""
+    With ``controls`` C, ``d`` is instead the change ``u_{t+1} - u_t`` of C actuated
+    features (the hand, the gripper) over the step predicted, and A starts at zero: a mode
+    says how the rest of the state answers the robot's own motion. Meta-World's hand
+    follows its target smoothly, so "keep moving as before" predicts an object at rest and
+    one carried alike, and the reach and carry modes did not part; "moves with the hand" or
+    "stays where it is" parts them (docs/metaworld.md).
 
-    def __init__(self, heads: int, num_modes: int, dim: int, with_state: bool = True):
+    ``weight (A): (H, K, D, D)`` (``(H, K, D, C)`` with controls), ``state_weight (B): (H,
+    K, D, D)`` or None, ``bias (c): (H, K, D)``; used in training only."""
+
+    def __init__(self, heads: int, num_modes: int, dim: int, with_state: bool = True, controls: int | None = None):
         super().__init__()
-        self.weight = nn.Parameter(torch.eye(dim).expand(heads, num_modes, dim, dim).clone())
+        self.controls = controls
+        first = torch.eye(dim) if controls is None else torch.zeros(dim, controls)
+        self.weight = nn.Parameter(first.expand(heads, num_modes, *first.shape).clone())
         self.state_weight = nn.Parameter(torch.zeros(heads, num_modes, dim, dim)) if with_state else None
         self.bias = nn.Parameter(torch.zeros(heads, num_modes, dim))
 
     def forward(self, deltas: torch.Tensor, states: torch.Tensor) -> torch.Tensor:
-        """``deltas: (..., D)``, ``states: (..., D)`` -> ``(H, ..., K, D)``.
+        """``deltas: (..., D)`` (``(..., C)`` with controls), ``states: (..., D)`` -> ``(H, ..., K, D)``.
 
         One matmul of ``[d, s, 1]`` with ``[A, B, c]`` per hypothesis
         (history/manipulation-measurements.md, "Training speed")."""
-        lead, dim = deltas.shape[:-1], deltas.shape[-1]
+        lead, dim = deltas.shape[:-1], self.bias.shape[-1]
         parts, inputs = [self.weight], [deltas]
         if self.state_weight is not None:
             parts.append(self.state_weight)
@@ -165,7 +174,8 @@ class DynamicsModel(nn.Module):
         return predicted.reshape(heads, *lead, modes, dim)
 
     def keep_head(self, head: int) -> DynamicsModel:
-        single = DynamicsModel(1, self.weight.shape[1], self.weight.shape[2], self.state_weight is not None)
+        _, modes, dim, seen = self.weight.shape
+        single = DynamicsModel(1, modes, dim, self.state_weight is not None, None if self.controls is None else seen)
         with torch.no_grad():
             for name, parameter in single.named_parameters():
                 parameter.copy_(getattr(self, name)[head : head + 1])

@@ -34,16 +34,17 @@ class RefineConfig:
 def fine_tune(model: ModeClassifier | ImageModeClassifier, data: TrajectorySet, feasibility: np.ndarray,
               base: TrainConfig, config: RefineConfig, progress: Callable[[int, dict], None] | None = None,
               workdir: Path | None = None, resume: bool = False,
-              camera: Camera | None = None) -> tuple[ModeClassifier | ImageModeClassifier, dict[str, float]]:
+              camera: Camera | None = None,
+              controls: np.ndarray | None = None) -> tuple[ModeClassifier | ImageModeClassifier, dict[str, float]]:
     """Continues training the one-hypothesis ``model`` on ``data`` with the losses of
     ``base``, at the full success weight, for ``config.epochs`` with a short warm-up;
     returns the tuned model and its loss terms on ``data``. With ``workdir`` it checkpoints
     there four times, and ``resume`` continues from the last checkpoint. ``camera``: an
-    image classifier's, as for :class:`~modeground.grounding.train.Trainer`."""
+    image classifier's, and ``controls``, as for :class:`~modeground.grounding.train.Trainer`."""
     tuned = replace(base, hidden=model.config.hidden, hypotheses=1, race_epochs=0, epochs=config.epochs,
                     lr=config.lr, batch_size=config.batch_size, warmup_epochs=2, success_weight_start=None,
                     checkpoint_every=max(1, config.epochs // 4))
-    trainer = Trainer(data, feasibility, tuned, workdir, camera=camera)
+    trainer = Trainer(data, feasibility, tuned, workdir, camera=camera, controls=controls)
     trainer.model.load_state_dict(model.state_dict())
     tuned_model = trainer.run(resume=resume, progress=progress)
     # the losses before .cpu(), which moves the trainer's own model off its data's device

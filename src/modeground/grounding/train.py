@@ -91,6 +91,10 @@ class TrainConfig:
     checkpoint_every: int = 25
     seed: int = 0
     dynamics_features: tuple[str, ...] = ()  # the features L_dyn models (TrajectorySet.select_features); () all
+    # features the robot actuates (say the hand's position and the gripper's opening), read from the
+    # full state: psi sees their change over the step it predicts instead of the last change of the
+    # state (see DynamicsModel); () the paper's input
+    dynamics_controls: tuple[str, ...] = ()
     min_updates: int = 0  # the schedule's least optimizer steps; see for_trajectories
 
     def __post_init__(self) -> None:
@@ -151,15 +155,21 @@ class _Batchable:
     lengths: torch.Tensor  # (N,) int64
     deltas: torch.Tensor | None = None  # (N, T-1, D) s_{t+1} - s_t (data.state_changes) over its spread, for L_dyn
     positions: torch.Tensor | None = None  # (N, T, D) s_t standardised, psi's state input
+    controls: torch.Tensor | None = None  # (N, T-1, C) u_{t+1} - u_t of the actuated features over its spread
     onsets: _Onsets | None = None  # the perturbed replays' onset states, for the outcome loss
 
     @classmethod
     def of(cls, data: TrajectorySet, device: torch.device, with_deltas: bool = False, camera: Camera | None = None,
-           frames: Path | None = None, dynamics_features: tuple[str, ...] = ()) -> _Batchable:
+           frames: Path | None = None, dynamics_features: tuple[str, ...] = (),
+           controls: np.ndarray | None = None) -> _Batchable:
         """With a ``camera``, the classifier's inputs are its images of the distinct states
         and their proprioception, the images kept in the frame file ``frames`` (in memory
-        where None; see :class:`_FrameTable`)."""
-        deltas = positions = None
+        where None; see :class:`_FrameTable`). ``controls: (N, T, C)``: the actuated
+        features' values at every step, whose changes psi reads (with ``with_deltas``)."""
+        deltas = positions = changes = None
+        if with_deltas and controls is not None:
+            raw = np.diff(controls, axis=1)
+            changes = torch.from_numpy((raw / raw[data.mask[:, 1:]].std(0).clip(1e-6)).astype(np.float32)).to(device)
         if with_deltas:
             modelled = data.select_features(dynamics_features) if dynamics_features else data
             raw = modelled.state_changes()
@@ -174,7 +184,7 @@ class _Batchable:
             _FrameTable.of(camera, distinct, frames, data.digest(), device)
         return cls(table, torch.from_numpy(where).to(device), torch.from_numpy(data.mask).to(device),
                    torch.from_numpy(data.success).to(device), torch.from_numpy(data.lengths).to(device), deltas,
-                   positions, _Onsets.of(data, where, table, device))
+                   positions, changes, _Onsets.of(data, where, table, device))
 
     def __len__(self) -> int:
         return len(self.where)
@@ -208,8 +218,9 @@ class _Batchable:
         if dynamics is not None:
             n, t = dynamics_steps(self.mask[index])
             rows = torch.arange(len(self), device=self.mask.device)[index][n]
-            # psi at step t sees s_t - s_{t-1} and s_t, and predicts s_{t+1} - s_t
-            pair = ((n, t), self.deltas[rows, t], dynamics(self.deltas[rows, t - 1], self.positions[rows, t]))
+            # psi at step t sees s_t - s_{t-1} (or the controls' u_{t+1} - u_t) and s_t, and predicts s_{t+1} - s_t
+            seen = self.deltas[rows, t - 1] if self.controls is None else self.controls[rows, t]
+            pair = ((n, t), self.deltas[rows, t], dynamics(seen, self.positions[rows, t]))
         return total_loss(self.log_beliefs(model, index), feasibility, self.mask[index], self.success[index],
                           self.lengths[index], weights, pair, failures_keep_final, log_failures)
 
@@ -326,12 +337,13 @@ class Trainer:
 
     def __init__(self, data: TrajectorySet, feasibility: np.ndarray, config: TrainConfig,
                  workdir: str | Path | None = None, device: torch.device | None = None, camera: Camera | None = None,
-                 frames: Path | None = None):
+                 frames: Path | None = None, controls: np.ndarray | None = None):
         """With a ``camera`` the classifier is a CNN on its images of the states
         (:mod:`~modeground.grounding.vision`), kept in ``frames`` (default
         ``workdir/frames.h5``); the
         dynamics loss, where weighted, still models the states (``config.dynamics_features``
-        of them)."""
+        of them). ``controls: (N, T, C)``: the values of ``config.dynamics_controls``, whose
+        changes psi reads (:meth:`_Batchable.of`)."""
         self.started = time.perf_counter()
         self.seconds_before = 0.0  # spent in earlier sessions, up to the checkpoint resumed from
         self.config = config
@@ -342,7 +354,7 @@ class Trainer:
         if frames is not None and camera is not None:
             frames.parent.mkdir(parents=True, exist_ok=True)
         self.data = _Batchable.of(data, self.device, config.weights.dynamics > 0, camera, frames,
-                                  config.dynamics_features)
+                                  config.dynamics_features, controls)
         self.data_sha256 = data.digest()
         self.feasibility = torch.as_tensor(feasibility, dtype=torch.float32, device=self.device)
         self.images = camera is not None
@@ -356,8 +368,9 @@ class Trainer:
                 input_dim=data.states.shape[2], num_modes=feasibility.shape[0], hidden=config.hidden,
                 heads=config.hypotheses, feature_names=tuple(data.feature_names)), seed=config.seed).to(self.device)
         modelled = self.data.deltas.shape[-1] if self.data.deltas is not None else 0
+        seen = self.data.controls.shape[-1] if self.data.controls is not None else None
         self.dynamics = (DynamicsModel(config.hypotheses, feasibility.shape[0], modelled,
-                                       config.dynamics_sees_state).to(self.device)
+                                       config.dynamics_sees_state, seen).to(self.device)
                          if config.weights.dynamics > 0 else None)
         valid = data.states[data.mask]
         self.model.set_normalization(*self._normalization_sample(valid))
@@ -584,7 +597,8 @@ def _saved_config(meta: dict) -> dict:
 def train_classifier(data: TrajectorySet, feasibility: np.ndarray, config: TrainConfig,
                      workdir: str | Path | None = None, resume: bool = False,
                      progress: Callable[[int, dict], None] | None = None,
-                     camera: Camera | None = None) -> tuple[ModeClassifier | ImageModeClassifier, dict]:
+                     camera: Camera | None = None,
+                     controls: np.ndarray | None = None) -> tuple[ModeClassifier | ImageModeClassifier, dict]:
     """Trains and returns ``(model, summary)``; ``summary`` has the seconds (those of
     earlier sessions too, when resumed) and final losses.
 
@@ -598,7 +612,7 @@ def train_classifier(data: TrajectorySet, feasibility: np.ndarray, config: Train
     train on its images of the states instead (see :class:`Trainer`), rendered once into
     ``workdir/frames.h5`` for every restart. The schedule is
     ``config.for_trajectories(len(data))``'s; ``progress`` counts in ``config``'s epochs
-    all the same."""
+    all the same. ``controls``: as for :class:`Trainer`."""
     stretched = config.for_trajectories(len(data))
     if progress is not None and stretched is not config:
         progress = _in_epochs_of(config.epochs / stretched.epochs, progress)
@@ -606,7 +620,7 @@ def train_classifier(data: TrajectorySet, feasibility: np.ndarray, config: Train
     if config.restarts == 1:
         if resume and workdir:
             _reuse_state(Path(workdir) / "restart_0", Path(workdir), config)
-        return _train_once(data, feasibility, config, workdir, resume, progress, camera)
+        return _train_once(data, feasibility, config, workdir, resume, progress, camera, controls=controls)
     runs = []
     for r in range(config.restarts):
         tick = (lambda epoch, stats, done=r * config.epochs: progress(done + epoch, stats)) if progress else None
@@ -615,7 +629,7 @@ def train_classifier(data: TrajectorySet, feasibility: np.ndarray, config: Train
         if resume and directory and r == 0:
             _reuse_state(Path(workdir), directory, restart)
         frames = Path(workdir) / "frames.h5" if workdir else None
-        runs.append(_train_once(data, feasibility, restart, directory, resume, tick, camera, frames))
+        runs.append(_train_once(data, feasibility, restart, directory, resume, tick, camera, frames, controls))
     losses = [summary["final_losses"]["total"] for _, summary in runs]
     kept = int(np.argmin(losses))
     model, summary = runs[kept]
@@ -645,9 +659,9 @@ def _reuse_state(source: Path, target: Path, config: TrainConfig) -> None:
 
 def _train_once(data: TrajectorySet, feasibility: np.ndarray, config: TrainConfig, workdir: str | Path | None,
                 resume: bool, progress: Callable[[int, dict], None] | None,
-                camera: Camera | None = None, frames: Path | None = None,
+                camera: Camera | None = None, frames: Path | None = None, controls: np.ndarray | None = None,
                 ) -> tuple[ModeClassifier | ImageModeClassifier, dict]:
-    trainer = Trainer(data, feasibility, config, workdir, camera=camera, frames=frames)
+    trainer = Trainer(data, feasibility, config, workdir, camera=camera, frames=frames, controls=controls)
     model = trainer.run(resume=resume, progress=progress)
     seconds = trainer.seconds  # as saved with the last state: the losses below are a report
     final = {k: float(v[0]) for k, v in trainer.full_losses().items()}
