@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -35,7 +36,7 @@ def test_replays_are_the_same_in_a_worker_as_here(pick_place):
 @pytest.mark.metaworld
 def test_probes_let_go_in_the_hold_and_stop_around_the_change_into_the_last_mode(pick_place):
     sim, demos = pick_place
-    domain = MetaWorldDomain(MetaWorldSettings(stop_onsets=True, probes=ProbeConfig(per_boundary=2, final_stops=True)))
+    domain = MetaWorldDomain(MetaWorldSettings(probes=ProbeConfig(per_boundary=2, final_stops=True)))
     domain._sim = sim
     truth = domain.ground_truth().modes(demos)  # a grounding that segments as the simulator does
     plan = domain.probes(lambda states: truth, None, demos)(None, np.random.default_rng(0))
@@ -59,10 +60,24 @@ def test_stop_probes_need_probe_rounds(tmp_path):
 
     from modeground.cli import app
 
-    result = CliRunner().invoke(app, ["run", "metaworld", "--task", "assembly-v3", "--stop-probes", "--out",
+    result = CliRunner().invoke(app, ["run", "metaworld", "--task", "assembly-v3", "--probe-rounds", "0", "--out",
                                        str(tmp_path / "run")])
     assert not (tmp_path / "run").exists()
-    assert result.exit_code == 2 and "'--stop-probes' places stops in probe rounds" in " ".join(result.output.split())
+    assert result.exit_code == 2 and "stop probes are placed in probe rounds" in " ".join(result.output.split())
+
+
+def test_assembly_stops_in_its_probe_rounds_by_default_and_every_task_reads_the_hand_s_motion():
+    assembly, pick_place = MetaWorldDomain.run_config("assembly-v3", 3), MetaWorldDomain.run_config("pick-place-v3")
+    assert assembly.seed == 3 and assembly.probes.rounds == 2 and pick_place.probes.rounds == 0
+    assert (assembly.train.weights.outcome, assembly.train.weights.initial_mode_prior) == (3.0, 0.0)
+    assert (pick_place.train.weights.outcome, pick_place.train.weights.initial_mode_prior) == (1.0, 0.3)
+    assert assembly.train.dynamics_controls == pick_place.train.dynamics_controls == ("robot0_eef_pos", "gripper_state")
+    assert MetaWorldDomain.run_config("assembly-v3", stop_probes=False) == pick_place
+    assert MetaWorldSettings.for_task("assembly-v3").probes.final_stops
+    assert not MetaWorldSettings.for_task("assembly-v3", stop_probes=False).probes.final_stops
+    assert not MetaWorldSettings.for_task("hammer-v3").probes.final_stops
+    domain = MetaWorldDomain(MetaWorldSettings.for_task("assembly-v3"))
+    assert domain.train_config() == replace(assembly.train, seed=0)
 
 
 @pytest.mark.metaworld

@@ -17,7 +17,6 @@ from modeground.cli_support import (
     EXECUTOR_OPTION,
     HYPOTHESES_OPTION,
     MODEL_OPTION,
-    PROBE_ROUNDS_OPTION,
     RESTARTS_OPTION,
     RUN_OUT_OPTION,
     SAMPLING_OPTION,
@@ -29,10 +28,10 @@ from modeground.cli_support import (
     run_with_progress,
     user_errors,
 )
-from modeground.domains.metaworld.domain import MetaWorldDomain
+from modeground.domains.metaworld.domain import STOP_PROBE_ROUNDS, MetaWorldDomain
 from modeground.domains.metaworld.tasks import TASKS
 
-METAWORLD_RUN = MetaWorldDomain.run_config()  # the defaults the options show
+METAWORLD_RUN = MetaWorldDomain.run_config()  # the defaults the options show (a task without stop probes)
 
 
 def register(run_app: typer.Typer) -> None:
@@ -50,10 +49,15 @@ def run_metaworld(task: str = typer.Option(..., help=", ".join(TASKS)), seed: in
                   workers: Optional[int] = typer.Option(None, min=1, help="simulator processes for the replays "
                                                         f"(default {METAWORLD_RUN.workers})"),
                   executor: str = EXECUTOR_OPTION, address: Optional[str] = ADDRESS_OPTION,
-                  probe_rounds: int = PROBE_ROUNDS_OPTION,
-                  stop_probes: bool = typer.Option(False, help="the outcome loss also learns where halting a replay "
-                                                   "succeeds, and each probe round adds stops around the "
-                                                   "grounding's change into the last mode"),
+                  probe_rounds: Optional[int] = typer.Option(None, min=0, help="rounds of release probes at a "
+                                                             "trained classifier's mode boundaries before the final "
+                                                             f"training (default: {STOP_PROBE_ROUNDS} with stop "
+                                                             "probes, else 0)"),
+                  stop_probes: Optional[bool] = typer.Option(None, help="the probe rounds also stop the hand around "
+                                                             "the grounding's change into the last mode, and the "
+                                                             "outcome loss learns where stopping succeeds (weight 3, "
+                                                             "no initial-mode prior); default: assembly's on, else "
+                                                             "off (off under a --budget unless --sampling boundary)"),
                   ablations: Optional[str] = typer.Option(None, help=ABLATIONS_HELP + " (default all)"),
                   motion_onsets: Optional[bool] = typer.Option(None, help="the outcome loss also learns where "
                                                                "pushing the hand off its path and back succeeds, "
@@ -80,19 +84,20 @@ def run_metaworld(task: str = typer.Option(..., help=", ".join(TASKS)), seed: in
 
     from modeground.domains.metaworld.domain import MetaWorldSettings
     from modeground.errors import InputError
-    from modeground.manipulation.probes import ProbeConfig
 
     with user_errors():
         if budget is not None and (replays or probe_rounds):
             raise InputError("give either '--budget' or '--replays'/'--probe-rounds'")
-        if stop_probes and not probe_rounds and sampling != "boundary":
-            raise InputError("'--stop-probes' places stops in probe rounds; give '--probe-rounds' or "
-                             "'--budget' with '--sampling boundary'")
-        domain = MetaWorldDomain(MetaWorldSettings.for_task(task, motion_onsets, stop_onsets=stop_probes,
-                                                            probes=ProbeConfig(final_stops=stop_probes)))
-        config = MetaWorldDomain.run_config(seed)
+        if stop_probes is None and budget is not None and sampling != "boundary":
+            stop_probes = False  # a budget's uniform or active rounds have no probes to stop in
+        domain = MetaWorldDomain(MetaWorldSettings.for_task(task, motion_onsets, stop_probes))
+        config = MetaWorldDomain.run_config(task, seed, domain.config.probes.final_stops)
+        rounds = config.probes.rounds if probe_rounds is None else probe_rounds
+        if domain.config.probes.final_stops and not rounds and sampling != "boundary":
+            raise InputError("stop probes are placed in probe rounds; give '--probe-rounds' or '--budget' with "
+                             "'--sampling boundary', or '--no-stop-probes'")
         config = replace(config, replays=replace(config.replays, count=replays or config.replays.count),
-                         probes=replace(config.probes, rounds=probe_rounds))
+                         probes=replace(config.probes, rounds=rounds))
         config = finish_run_config(config, domain, seed, ablations=ablations, epochs=epochs, hypotheses=hypotheses,
                                     restarts=restarts, backend=backend, model=model, base_url=base_url,
                                     demos_file=demos_file, spec=spec, workers=workers, demos=demos,

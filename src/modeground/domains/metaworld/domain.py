@@ -35,6 +35,12 @@ from modeground.manipulation.probes import ProbeConfig, release_probe_draws
 from modeground.spec import TaskSpec
 
 TABLE_Z = 0.0  # the table's top in Meta-World's world frame: detour points stay 2 cm above it
+# what the robot actuates: psi reads their change (TrainConfig.dynamics_controls). Meta-World's hand
+# follows its target smoothly, so "keep moving as before" fits an object at rest and one carried
+# alike; on the development seeds 100 and 101 reading the hand's change raised pick-place from
+# 0.846 / 0.869 to 0.917 / 0.936 and hammer from 0.926 / 0.704 to 0.984 / 0.988 (docs/metaworld.md)
+CONTROLS = ("robot0_eef_pos", "gripper_state")
+STOP_PROBE_ROUNDS = 2
 
 
 def describe(name: str) -> str:
@@ -58,22 +64,38 @@ class MetaWorldSettings:
     :meth:`for_task`: on the development seeds 100 and 101 it raised hammer's accuracy from
     0.669 and 0.678 to 0.926 and 0.704, and lowered assembly's from 0.627 and 0.617 to
     0.34 and 0.275); ``probes``: the release probes of a run's probe rounds (robosuite's,
-    :mod:`modeground.manipulation.probes`)."""
+    :mod:`modeground.manipulation.probes`); where they stop around the change into the last
+    mode (``final_stops``), the outcome loss learns where a stop succeeds too."""
 
     task: str = "pick-place-v3"
     replay: ReplayConfig = field(default_factory=ReplayConfig)
     motion_onsets: bool = False
-    stop_onsets: bool = False
     probes: ProbeConfig = field(default_factory=ProbeConfig)
 
     def __post_init__(self) -> None:
         get_task(self.task)
 
     @classmethod
-    def for_task(cls, task: str, motion_onsets: bool | None = None, **fields) -> MetaWorldSettings:
-        """The defaults for ``task``: its own ``motion_onsets`` unless given."""
-        return cls(task=task, motion_onsets=get_task(task).motion_onsets if motion_onsets is None else motion_onsets,
-                   **fields)
+    def for_task(cls, task: str, motion_onsets: bool | None = None, stop_probes: bool | None = None,
+                 **fields) -> MetaWorldSettings:
+        """The defaults for ``task``: its own ``motion_onsets`` and ``stop_probes`` (the
+        probes' ``final_stops``) unless given."""
+        known = get_task(task)
+        stops = known.stop_probes if stop_probes is None else stop_probes
+        return cls(task=task, motion_onsets=known.motion_onsets if motion_onsets is None else motion_onsets,
+                   probes=replace(fields.pop("probes", ProbeConfig()), final_stops=stops), **fields)
+
+
+def metaworld_train_config(stop_probes: bool = False) -> TrainConfig:
+    """The manipulation training of the robosuite domain without push releases, psi reading
+    the hand's and the gripper's change (``CONTROLS``). With stop probes, the outcome loss
+    at weight 3 and no initial-mode prior: on assembly's development data the stops' and
+    releases' outcomes placed its aligned and lowered modes at weight 3 and not at 1, and
+    the prior pulled the reach mode over the carry (docs/metaworld.md)."""
+    config = replace(manipulation_train_config(0), dynamics_controls=CONTROLS)
+    if stop_probes:
+        config = replace(config, weights=replace(config.weights, outcome=3.0, initial_mode_prior=0.0))
+    return config
 
 
 class MetaWorldDomain(Domain):
@@ -104,18 +126,21 @@ class MetaWorldDomain(Domain):
         return self._sim
 
     @staticmethod
-    def run_config(seed: int = 0) -> RunConfig:
+    def run_config(task: str = "pick-place-v3", seed: int = 0, stop_probes: bool | None = None) -> RunConfig:
         """``run metaworld``'s defaults: robosuite's (10 demonstrations, 200 replays in 2
-        workers, every ablation, the manipulation training of :meth:`train_config`)."""
+        workers, every ablation) and the training of :func:`metaworld_train_config`; with stop
+        probes (the task's default unless given), ``STOP_PROBE_ROUNDS`` probe rounds."""
+        stops = get_task(task).stop_probes if stop_probes is None else stop_probes
         return RunConfig(seed=seed, demos=10, replays=replace(RunConfig().replays, count=200), workers=2,
-                         train=replace(manipulation_train_config(0), seed=seed), ablations=ABLATIONS)
+                         train=replace(metaworld_train_config(stops), seed=seed), ablations=ABLATIONS,
+                         probes=replace(RunConfig().probes, rounds=STOP_PROBE_ROUNDS if stops else 0))
 
     def settings(self) -> dict:
         return asdict(self.config)
 
     def train_config(self) -> TrainConfig:
-        """The manipulation training of the robosuite domain without push releases, unchanged."""
-        return manipulation_train_config(0)
+        """:func:`metaworld_train_config` for this domain's probes."""
+        return metaworld_train_config(self.config.probes.final_stops)
 
     # --- demonstrations -----------------------------------------------------------------
 
@@ -175,7 +200,7 @@ class MetaWorldDomain(Domain):
         counted once the Sawyer's fingers have had time to close (``GRIPPER_TRAVEL_STEPS``),
         and an impulse's where ``motion_onsets``."""
         return trajectory_set(self.task.feature_names, records, GRIPPER_TRAVEL_STEPS, self.config.motion_onsets,
-                              self.config.stop_onsets)
+                              self.config.probes.final_stops)
 
     def actions(self, records: list[Episode]) -> np.ndarray:
         return padded_actions(records)

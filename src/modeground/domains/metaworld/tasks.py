@@ -17,7 +17,9 @@ class MetaWorldTask:
     ground-truth modes of :mod:`.modes`; ``motion_onsets``: whether ``run metaworld``'s
     outcome loss learns where impulses succeed by default (:class:`.domain.MetaWorldSettings`;
     on for hammer, where an open hand knocks the hammer aside: chosen on the development
-    seeds 100 and 101, docs/metaworld.md)."""
+    seeds 100 and 101, docs/metaworld.md); ``stop_probes``: its run's probe rounds also stop
+    the hand around the change into the last mode, whose outcomes the outcome loss learns
+    (on for assembly, whose aligned and lowered modes no other label parts: docs/metaworld.md)."""
 
     name: str
     description: str
@@ -27,6 +29,7 @@ class MetaWorldTask:
     policy: str
     num_modes: int
     motion_onsets: bool = False
+    stop_probes: bool = False
 
     @property
     def features(self) -> tuple[tuple[str, int], ...]:
@@ -46,7 +49,7 @@ TASKS = {
     "pick-place-v3": MetaWorldTask("pick-place-v3", "pick up the puck and place it at the goal", ("puck",),
                                    "goal", "obj", "SawyerPickPlaceV3Policy", 3),
     "assembly-v3": MetaWorldTask("assembly-v3", "pick up the round nut by its handle and fit it onto the peg",
-                                 ("nut",), "peg", "asmbly_peg", "SawyerAssemblyV3Policy", 4),
+                                 ("nut",), "peg", "asmbly_peg", "SawyerAssemblyV3Policy", 4, stop_probes=True),
     "hammer-v3": MetaWorldTask("hammer-v3", "pick up the hammer and drive the nail into the wall with it",
                                ("hammer", "nail"), None, "hammer", "SawyerHammerV3Policy", 3,
                                motion_onsets=True),
