@@ -183,8 +183,6 @@ BUDGET_OPTION = typer.Option(None, min=1, help="oracle calls (labelled replays) 
 SAMPLING_OPTION = typer.Option("uniform", help="how --budget is spent: uniform (every replay uniform), active "
                                "(40 %% uniform, then rounds aimed where a committee of hypotheses is unsure) or "
                                "boundary (rounds aimed at the learned boundaries)")
-PROBE_ROUNDS_OPTION = typer.Option(0, min=0, help="rounds of release probes at a trained classifier's mode "
-                                   "boundaries before the final training")
 SAMPLING_ROUNDS_OPTION = typer.Option(3, min=1, help="aimed rounds of --sampling active|boundary")
 UNCERTAINTY_OPTION = typer.Option("auto", help="what --sampling active aims at: outcome (replays whose success "
                                   "the committee of hypotheses splits on; domains that foresee a replay's states), "

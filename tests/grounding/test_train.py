@@ -136,6 +136,9 @@ def test_no_dynamics_state_ablation_trains_the_papers_psi(small_problem):
     config = TrainConfig(hypotheses=2, weights=LossWeights(dynamics=1.0))
     spec, data, ablated = ablate("no_dynamics_state", task.spec(), data, config)
     assert ablated == replace(config, dynamics_sees_state=False)
+    _, _, without_controls = ablate("no_dynamics_state", task.spec(), data,
+                                    replace(config, dynamics_controls=("x",)))
+    assert without_controls == ablated  # the paper's psi reads the state's last change, not the hand's
     full = Trainer(data, spec.feasibility_matrix(), config).dynamics
     paper = Trainer(data, spec.feasibility_matrix(), ablated).dynamics
     assert full.state_weight is not None and paper.state_weight is None

@@ -36,8 +36,8 @@ def ablate(name: str | None, spec: TaskSpec, data: TrajectorySet,
         return spec, data, replace(config, weights=replace(config.weights, outcome=0.0))
     if name == "no_dynamics":
         return spec, data, replace(config, weights=replace(config.weights, dynamics=0.0))
-    if name == "no_dynamics_state":  # the paper's psi, of the state change alone
-        return spec, data, replace(config, dynamics_sees_state=False)
+    if name == "no_dynamics_state":  # the paper's psi, of the state's last change alone (no state, no controls)
+        return spec, data, replace(config, dynamics_sees_state=False, dynamics_controls=())
     if name == "no_feature_selection":  # every available feature
         return replace(spec, features=(), goals=()), data, config
     return spec, data, config

@@ -31,7 +31,8 @@ from modeground.cli_support import (
 from modeground.domains.metaworld.domain import STOP_PROBE_ROUNDS, MetaWorldDomain
 from modeground.domains.metaworld.tasks import TASKS
 
-METAWORLD_RUN = MetaWorldDomain.run_config()  # the defaults the options show (a task without stop probes)
+METAWORLD_RUN = MetaWorldDomain.run_config()  # the defaults the options show, without stop probes and with them
+STOP_PROBE_RUN = MetaWorldDomain.run_config(stop_probes=True)
 
 
 def register(run_app: typer.Typer) -> None:
@@ -58,6 +59,9 @@ def run_metaworld(task: str = typer.Option(..., help=", ".join(TASKS)), seed: in
                                                              "outcome loss learns where stopping succeeds (weight 3, "
                                                              "no initial-mode prior); default: assembly's on, else "
                                                              "off (off under a --budget unless --sampling boundary)"),
+                  hand_motion: bool = typer.Option(True, help="psi reads the hand's and the gripper's change over "
+                                                   "the step it predicts instead of the state's last change "
+                                                   "(off: 0.13.0's psi)"),
                   ablations: Optional[str] = typer.Option(None, help=ABLATIONS_HELP + " (default all)"),
                   motion_onsets: Optional[bool] = typer.Option(None, help="the outcome loss also learns where "
                                                                "pushing the hand off its path and back succeeds, "
@@ -66,10 +70,12 @@ def run_metaworld(task: str = typer.Option(..., help=", ".join(TASKS)), seed: in
                   restarts: Optional[int] = RESTARTS_OPTION,
                   initial_mode_prior: Optional[float] = typer.Option(
                       None, min=0.0, help="weight of the prior that a state no label reaches is in the first mode "
-                      f"(default {METAWORLD_RUN.train.weights.initial_mode_prior})"),
+                      f"(default {METAWORLD_RUN.train.weights.initial_mode_prior}, with stop probes "
+                      f"{STOP_PROBE_RUN.train.weights.initial_mode_prior})"),
                   outcome_weight: Optional[float] = typer.Option(
                       None, min=0.0, help="weight of the outcome loss "
-                      f"(default {METAWORLD_RUN.train.weights.outcome})"),
+                      f"(default {METAWORLD_RUN.train.weights.outcome}, with stop probes "
+                      f"{STOP_PROBE_RUN.train.weights.outcome})"),
                   budget: Optional[int] = BUDGET_OPTION, sampling: str = SAMPLING_OPTION,
                   sampling_rounds: int = SAMPLING_ROUNDS_OPTION, uncertainty: str = UNCERTAINTY_OPTION,
                   spec: Optional[Path] = SPEC_OPTION,
@@ -98,6 +104,8 @@ def run_metaworld(task: str = typer.Option(..., help=", ".join(TASKS)), seed: in
                              "'--sampling boundary', or '--no-stop-probes'")
         config = replace(config, replays=replace(config.replays, count=replays or config.replays.count),
                          probes=replace(config.probes, rounds=rounds))
+        if not hand_motion:
+            config = replace(config, train=replace(config.train, dynamics_controls=()))
         config = finish_run_config(config, domain, seed, ablations=ablations, epochs=epochs, hypotheses=hypotheses,
                                     restarts=restarts, backend=backend, model=model, base_url=base_url,
                                     demos_file=demos_file, spec=spec, workers=workers, demos=demos,

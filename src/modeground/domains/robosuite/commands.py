@@ -20,7 +20,6 @@ from modeground.cli_support import (
     EXECUTOR_OPTION,
     HYPOTHESES_OPTION,
     MODEL_OPTION,
-    PROBE_ROUNDS_OPTION,
     RESTARTS_OPTION,
     RUN_OUT_OPTION,
     SAMPLING_OPTION,
@@ -64,7 +63,8 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
                   push_releases: Optional[int] = typer.Option(None, min=0, help="push+release replays per "
                                                               "demonstration, begun in the last 30 steps of its "
                                                               "hold (default: the task's, 8 for square, else 0)"),
-                  probe_rounds: int = PROBE_ROUNDS_OPTION,
+                  probe_rounds: int = typer.Option(0, min=0, help="rounds of release probes at a trained "
+                                                   "classifier's mode boundaries before the final training"),
                   ablations: Optional[str] = typer.Option(None, help=ABLATIONS_HELP + " (default all)"),
                   policies: bool = typer.Option(False, help="also evaluate BC and GLiDE+BC clean, perturbed and "
                                                 "after a drop (Table 3)"),
