@@ -111,7 +111,8 @@ def test_run_metaworld_end_to_end_and_rerun(tmp_path):
     rerun = json.loads((out / "results.json").read_text())
     assert rerun["mode_accuracy"] == results["mode_accuracy"] and rerun["replay_seconds"] == results["replay_seconds"]
     assert {p: p.read_bytes() for p in (out / "model").rglob("train_state.json")} == states
-    other = runner.invoke(app, [*args[:3], "assembly-v3", *args[4:], "--motion-onsets"])  # only the task differs
+    # only the task differs: hammer's impulse onsets, and no stop probes as hammer has none
+    other = runner.invoke(app, [*args[:3], "assembly-v3", *args[4:], "--motion-onsets", "--no-stop-probes"])
     message = " ".join(other.output.split())
     assert other.exit_code == 2 and "'domain_settings.task' = \"hammer-v3\", not \"assembly-v3\"" in message
 
