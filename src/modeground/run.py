@@ -32,7 +32,7 @@ from modeground.execute import Executor, chunks, replay_to_file
 from modeground.grounding.ablations import check_ablation
 from modeground.grounding.fit import Grounding, fit_grounding, load_segmenter, training_with_camera
 from modeground.grounding.refine import fine_tune
-from modeground.grounding.train import TrainConfig
+from modeground.grounding.train import TrainConfig, control_features
 from modeground.grounding.uncertainty import Classifier
 from modeground.io import atomic_path, json_form, read_json, with_defaults, write_json_atomic
 from modeground.llm.planner import plan_task
@@ -478,11 +478,9 @@ def _fine_tune_rounds(state: RunState) -> None:
             continue
         tick = state.tick(f"refine {round_}", config.probes.fine_tune.epochs)
         training = training_with_camera(config.train, grounding.spec, grounding.camera)
-        controls = state.data.select_features(training.dynamics_controls).states if training.dynamics_controls \
-            else None
         model, losses = fine_tune(grounding.model, state.data.select_features(grounding.columns), feasibility,
                                   training, config.probes.fine_tune, progress=tick, workdir=done / "fine_tune",
-                                  resume=True, camera=grounding.camera, controls=controls)
+                                  resume=True, camera=grounding.camera, controls=control_features(state.data, training))
         grounding = replace(grounding, model=model)
         records.append({"replays": len(state.data), "seconds": time.perf_counter() - round_started,
                         "oracle_calls": state.log.get(f"probes {round_}", "oracle_calls"), "final_losses": losses})

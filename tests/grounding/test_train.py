@@ -85,7 +85,7 @@ def test_with_controls_psi_reads_the_hand_s_change_over_the_step_it_predicts():
     hand = (np.arange(10, dtype=np.float32) ** 2)[None, :, None]
     data = TrajectorySet(np.concatenate([hand, 0.5 * hand], axis=-1), np.array([True]), np.array([10]), ("hand", "obj"))
     batch = _Batchable.of(data.select_features(("obj",)), torch.device("cpu"), with_deltas=True,
-                          controls=data.select_features(("hand",)).states)
+                          controls=data.select_features(("hand",)))
     assert batch.controls.shape == (1, 9, 1) and batch.deltas.shape == (1, 9, 1)
     model = ModeClassifier(ClassifierConfig(1, 1, (4,)))
     psi = DynamicsModel(heads=1, num_modes=1, dim=1, with_state=False, controls=1)

@@ -17,7 +17,7 @@ from modeground.errors import InputError
 from modeground.frames import Camera
 from modeground.grounding.ablations import ablate
 from modeground.grounding.model import ModeClassifier
-from modeground.grounding.train import TrainConfig, train_classifier
+from modeground.grounding.train import TrainConfig, control_features, train_classifier
 from modeground.grounding.uncertainty import Classifier, Measure, head_beliefs, outcome_disagreement, uncertainty
 from modeground.grounding.vision import ImageModeClassifier
 from modeground.io import write_json_atomic
@@ -89,7 +89,7 @@ def fit_grounding(spec: TaskSpec, data: TrajectorySet, config: TrainConfig, out:
     full_names = data.feature_names
     spec, data, config = ablate(ablation, spec, data, config)
     config = training_with_camera(config, spec, camera)
-    controls = data.select_features(config.dynamics_controls).states if config.dynamics_controls else None
+    controls = control_features(data, config)
     if camera is None:
         data = data.select_features(spec.features)
     if ablation == "kmeans":

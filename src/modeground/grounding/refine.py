@@ -35,7 +35,7 @@ def fine_tune(model: ModeClassifier | ImageModeClassifier, data: TrajectorySet, 
               base: TrainConfig, config: RefineConfig, progress: Callable[[int, dict], None] | None = None,
               workdir: Path | None = None, resume: bool = False,
               camera: Camera | None = None,
-              controls: np.ndarray | None = None) -> tuple[ModeClassifier | ImageModeClassifier, dict[str, float]]:
+              controls: TrajectorySet | None = None) -> tuple[ModeClassifier | ImageModeClassifier, dict[str, float]]:
     """Continues training the one-hypothesis ``model`` on ``data`` with the losses of
     ``base``, at the full success weight, for ``config.epochs`` with a short warm-up;
     returns the tuned model and its loss terms on ``data``. With ``workdir`` it checkpoints

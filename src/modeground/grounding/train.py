@@ -161,20 +161,17 @@ class _Batchable:
     @classmethod
     def of(cls, data: TrajectorySet, device: torch.device, with_deltas: bool = False, camera: Camera | None = None,
            frames: Path | None = None, dynamics_features: tuple[str, ...] = (),
-           controls: np.ndarray | None = None) -> _Batchable:
+           controls: TrajectorySet | None = None) -> _Batchable:
         """With a ``camera``, the classifier's inputs are its images of the distinct states
         and their proprioception, the images kept in the frame file ``frames`` (in memory
-        where None; see :class:`_FrameTable`). ``controls: (N, T, C)``: the actuated
-        features' values at every step, whose changes psi reads (with ``with_deltas``)."""
+        where None; see :class:`_FrameTable`). ``controls``: the same trajectories' actuated
+        features (:func:`control_features`), whose changes psi reads (with ``with_deltas``)."""
         deltas = positions = changes = None
         if with_deltas and controls is not None:
-            raw = np.diff(controls, axis=1)
-            changes = torch.from_numpy((raw / raw[data.mask[:, 1:]].std(0).clip(1e-6)).astype(np.float32)).to(device)
+            changes = _over_spread(controls.state_changes(), data.mask, device)
         if with_deltas:
             modelled = data.select_features(dynamics_features) if dynamics_features else data
-            raw = modelled.state_changes()
-            scale = raw[data.mask[:, 1:]].std(0).clip(1e-6)
-            deltas = torch.from_numpy((raw / scale).astype(np.float32)).to(device)
+            deltas = _over_spread(modelled.state_changes(), data.mask, device)
             valid = modelled.states[data.mask]
             standard = (modelled.states - valid.mean(0)) / valid.std(0).clip(1e-6)
             positions = torch.from_numpy(standard.astype(np.float32)).to(device)
@@ -259,6 +256,20 @@ class _FrameTable:
         return torch.from_numpy(self.read(rows.cpu().numpy())).to(self.device), self.proprio[rows.to(self.device)]
 
 
+def _over_spread(changes: np.ndarray, mask: np.ndarray, device: torch.device) -> torch.Tensor:
+    """``changes: (N, T-1, D)`` divided by their spread over the valid pairs of ``mask: (N, T)``."""
+    scale = changes[mask[:, 1:]].std(0).clip(1e-6)
+    return torch.from_numpy((changes / scale).astype(np.float32)).to(device)
+
+
+def control_features(data: TrajectorySet, config: TrainConfig) -> TrajectorySet | None:
+    """``data``'s ``config.dynamics_controls`` features where the dynamics loss reads them
+    (``data`` in full, before the spec's features are selected), else None."""
+    if not config.dynamics_controls or config.weights.dynamics <= 0:
+        return None
+    return data.select_features(config.dynamics_controls)
+
+
 @dataclass
 class _Onsets:
     """The input where each recorded perturbation began, with its replay's label and kind."""
@@ -337,13 +348,13 @@ class Trainer:
 
     def __init__(self, data: TrajectorySet, feasibility: np.ndarray, config: TrainConfig,
                  workdir: str | Path | None = None, device: torch.device | None = None, camera: Camera | None = None,
-                 frames: Path | None = None, controls: np.ndarray | None = None):
+                 frames: Path | None = None, controls: TrajectorySet | None = None):
         """With a ``camera`` the classifier is a CNN on its images of the states
         (:mod:`~modeground.grounding.vision`), kept in ``frames`` (default
         ``workdir/frames.h5``); the
         dynamics loss, where weighted, still models the states (``config.dynamics_features``
-        of them). ``controls: (N, T, C)``: the values of ``config.dynamics_controls``, whose
-        changes psi reads (:meth:`_Batchable.of`)."""
+        of them). ``controls``: the same trajectories' ``config.dynamics_controls`` features
+        (:func:`control_features`), whose changes psi reads."""
         self.started = time.perf_counter()
         self.seconds_before = 0.0  # spent in earlier sessions, up to the checkpoint resumed from
         self.config = config
@@ -598,7 +609,7 @@ def train_classifier(data: TrajectorySet, feasibility: np.ndarray, config: Train
                      workdir: str | Path | None = None, resume: bool = False,
                      progress: Callable[[int, dict], None] | None = None,
                      camera: Camera | None = None,
-                     controls: np.ndarray | None = None) -> tuple[ModeClassifier | ImageModeClassifier, dict]:
+                     controls: TrajectorySet | None = None) -> tuple[ModeClassifier | ImageModeClassifier, dict]:
     """Trains and returns ``(model, summary)``; ``summary`` has the seconds (those of
     earlier sessions too, when resumed) and final losses.
 
@@ -659,7 +670,7 @@ def _reuse_state(source: Path, target: Path, config: TrainConfig) -> None:
 
 def _train_once(data: TrajectorySet, feasibility: np.ndarray, config: TrainConfig, workdir: str | Path | None,
                 resume: bool, progress: Callable[[int, dict], None] | None,
-                camera: Camera | None = None, frames: Path | None = None, controls: np.ndarray | None = None,
+                camera: Camera | None = None, frames: Path | None = None, controls: TrajectorySet | None = None,
                 ) -> tuple[ModeClassifier | ImageModeClassifier, dict]:
     trainer = Trainer(data, feasibility, config, workdir, camera=camera, frames=frames, controls=controls)
     model = trainer.run(resume=resume, progress=progress)
