@@ -31,7 +31,8 @@ from modeground.cli_support import (
 from modeground.domains.metaworld.domain import STOP_PROBE_ROUNDS, MetaWorldDomain
 from modeground.domains.metaworld.tasks import TASKS
 
-METAWORLD_RUN = MetaWorldDomain.run_config()  # the defaults the options show, without stop probes and with them
+METAWORLD_RUN = MetaWorldDomain.run_config(stop_probes=False)  # the defaults the options show, without stop probes
+STOP_PROBE_TASKS = " and ".join(name for name, task in TASKS.items() if task.stop_probes)
 STOP_PROBE_RUN = MetaWorldDomain.run_config(stop_probes=True)
 
 
@@ -57,8 +58,9 @@ def run_metaworld(task: str = typer.Option(..., help=", ".join(TASKS)), seed: in
                   stop_probes: Optional[bool] = typer.Option(None, help="the probe rounds also stop the hand around "
                                                              "the grounding's change into the last mode, and the "
                                                              "outcome loss learns where stopping succeeds (weight 3, "
-                                                             "no initial-mode prior); default: assembly's on, else "
-                                                             "off (off under a --budget unless --sampling boundary)"),
+                                                             f"no initial-mode prior); default: on for {STOP_PROBE_TASKS}, "
+                                                             "else off (off under a --budget unless --sampling "
+                                                             "boundary)"),
                   hand_motion: bool = typer.Option(True, help="psi reads the hand's and the gripper's change over "
                                                    "the step it predicts instead of the state's last change "
                                                    "(off: 0.13.0's psi)"),
@@ -70,12 +72,12 @@ def run_metaworld(task: str = typer.Option(..., help=", ".join(TASKS)), seed: in
                   restarts: Optional[int] = RESTARTS_OPTION,
                   initial_mode_prior: Optional[float] = typer.Option(
                       None, min=0.0, help="weight of the prior that a state no label reaches is in the first mode "
-                      f"(default {METAWORLD_RUN.train.weights.initial_mode_prior}, with stop probes "
-                      f"{STOP_PROBE_RUN.train.weights.initial_mode_prior})"),
+                      f"(default {STOP_PROBE_RUN.train.weights.initial_mode_prior} with stop probes, else "
+                      f"{METAWORLD_RUN.train.weights.initial_mode_prior})"),
                   outcome_weight: Optional[float] = typer.Option(
                       None, min=0.0, help="weight of the outcome loss "
-                      f"(default {METAWORLD_RUN.train.weights.outcome}, with stop probes "
-                      f"{STOP_PROBE_RUN.train.weights.outcome})"),
+                      f"(default {STOP_PROBE_RUN.train.weights.outcome} with stop probes, else "
+                      f"{METAWORLD_RUN.train.weights.outcome})"),
                   budget: Optional[int] = BUDGET_OPTION, sampling: str = SAMPLING_OPTION,
                   sampling_rounds: int = SAMPLING_ROUNDS_OPTION, uncertainty: str = UNCERTAINTY_OPTION,
                   spec: Optional[Path] = SPEC_OPTION,

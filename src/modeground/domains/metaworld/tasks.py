@@ -19,7 +19,9 @@ class MetaWorldTask:
     on for hammer, where an open hand knocks the hammer aside: chosen on the development
     seeds 100 and 101, docs/metaworld.md); ``stop_probes``: its run's probe rounds also stop
     the hand around the change into the last mode, whose outcomes the outcome loss learns
-    (on for assembly, whose aligned and lowered modes no other label parts: docs/metaworld.md)."""
+    (on for assembly, whose aligned and lowered modes no other label parts, and for
+    pick-place, whose goal mode otherwise began early: development seeds 100-104,
+    docs/metaworld.md)."""
 
     name: str
     description: str
@@ -47,7 +49,7 @@ class MetaWorldTask:
 
 TASKS = {
     "pick-place-v3": MetaWorldTask("pick-place-v3", "pick up the puck and place it at the goal", ("puck",),
-                                   "goal", "obj", "SawyerPickPlaceV3Policy", 3),
+                                   "goal", "obj", "SawyerPickPlaceV3Policy", 3, stop_probes=True),
     "assembly-v3": MetaWorldTask("assembly-v3", "pick up the round nut by its handle and fit it onto the peg",
                                  ("nut",), "peg", "asmbly_peg", "SawyerAssemblyV3Policy", 4, stop_probes=True),
     "hammer-v3": MetaWorldTask("hammer-v3", "pick up the hammer and drive the nail into the wall with it",
