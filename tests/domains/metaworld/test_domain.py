@@ -66,15 +66,17 @@ def test_stop_probes_need_probe_rounds(tmp_path):
     assert result.exit_code == 2 and "stop probes are placed in probe rounds" in " ".join(result.output.split())
 
 
-def test_assembly_stops_in_its_probe_rounds_by_default_and_every_task_reads_the_hand_s_motion():
-    assembly, pick_place = MetaWorldDomain.run_config("assembly-v3", 3), MetaWorldDomain.run_config("pick-place-v3")
-    assert assembly.seed == 3 and assembly.probes.rounds == 2 and pick_place.probes.rounds == 0
+def test_assembly_and_pick_place_stop_in_their_probe_rounds_by_default_and_every_task_reads_the_hand_s_motion():
+    assembly, hammer = MetaWorldDomain.run_config("assembly-v3", 3), MetaWorldDomain.run_config("hammer-v3", 3)
+    assert assembly.seed == 3 and assembly.probes.rounds == 2 and hammer.probes.rounds == 0
     assert (assembly.train.weights.outcome, assembly.train.weights.initial_mode_prior) == (3.0, 0.0)
-    assert (pick_place.train.weights.outcome, pick_place.train.weights.initial_mode_prior) == (1.0, 0.3)
-    assert assembly.train.dynamics_controls == pick_place.train.dynamics_controls == ("robot0_eef_pos", "gripper_state")
-    assert MetaWorldDomain.run_config("assembly-v3", stop_probes=False) == pick_place
-    assert MetaWorldSettings.for_task("assembly-v3").probes.final_stops
-    assert not MetaWorldSettings.for_task("assembly-v3", stop_probes=False).probes.final_stops
+    assert (hammer.train.weights.outcome, hammer.train.weights.initial_mode_prior) == (1.0, 0.3)
+    assert assembly.train.dynamics_controls == hammer.train.dynamics_controls == ("robot0_eef_pos", "gripper_state")
+    assert MetaWorldDomain.run_config("assembly-v3", 3, stop_probes=False) == hammer
+    assert MetaWorldDomain.run_config("pick-place-v3", 3) == assembly
+    for task in ("assembly-v3", "pick-place-v3"):
+        assert MetaWorldSettings.for_task(task).probes.final_stops
+        assert not MetaWorldSettings.for_task(task, stop_probes=False).probes.final_stops
     assert not MetaWorldSettings.for_task("hammer-v3").probes.final_stops
     domain = MetaWorldDomain(MetaWorldSettings.for_task("assembly-v3"))
     assert domain.train_config() == replace(assembly.train, seed=0)

@@ -58,8 +58,8 @@ def run_metaworld(task: str = typer.Option(..., help=", ".join(TASKS)), seed: in
                   stop_probes: Optional[bool] = typer.Option(None, help="the probe rounds also stop the hand around "
                                                              "the grounding's change into the last mode, and the "
                                                              "outcome loss learns where stopping succeeds (weight 3, "
-                                                             f"no initial-mode prior); default: on for {STOP_PROBE_TASKS}, "
-                                                             "else off (off under a --budget unless --sampling "
+                                                             "no initial-mode prior); default: on for "
+                                                             f"{STOP_PROBE_TASKS}, else off (off under a --budget unless --sampling "
                                                              "boundary)"),
                   hand_motion: bool = typer.Option(True, help="psi reads the hand's and the gripper's change over "
                                                    "the step it predicts instead of the state's last change "
