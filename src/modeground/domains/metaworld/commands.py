@@ -59,8 +59,8 @@ def run_metaworld(task: str = typer.Option(..., help=", ".join(TASKS)), seed: in
                                                              "the grounding's change into the last mode, and the "
                                                              "outcome loss learns where stopping succeeds (weight 3, "
                                                              "no initial-mode prior); default: on for "
-                                                             f"{STOP_PROBE_TASKS}, else off (off under a --budget unless --sampling "
-                                                             "boundary)"),
+                                                             f"{STOP_PROBE_TASKS}, else off (off under a --budget "
+                                                             "unless --sampling boundary)"),
                   hand_motion: bool = typer.Option(True, help="psi reads the hand's and the gripper's change over "
                                                    "the step it predicts instead of the state's last change "
                                                    "(off: 0.13.0's psi)"),
