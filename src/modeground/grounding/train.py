@@ -167,14 +167,14 @@ class _Batchable:
         where None; see :class:`_FrameTable`). ``controls``: the same trajectories' actuated
         features (:func:`control_features`), whose changes psi reads (with ``with_deltas``)."""
         deltas = positions = changes = None
-        if with_deltas and controls is not None:
-            changes = _over_spread(controls.state_changes(), data.mask, device)
         if with_deltas:
             modelled = data.select_features(dynamics_features) if dynamics_features else data
             deltas = _over_spread(modelled.state_changes(), data.mask, device)
             valid = modelled.states[data.mask]
             standard = (modelled.states - valid.mean(0)) / valid.std(0).clip(1e-6)
             positions = torch.from_numpy(standard.astype(np.float32)).to(device)
+            if controls is not None:
+                changes = _over_spread(controls.state_changes(), data.mask, device)
         distinct, where = distinct_rows(data.states.reshape(-1, data.states.shape[2]))
         where = where.reshape(data.states.shape[:2])
         table = torch.from_numpy(distinct).to(device) if camera is None else \
