@@ -72,12 +72,14 @@ def perturb_probe(demos: np.ndarray, rng: np.random.Generator, n: int, bounds: n
     grounding puts in c, as it does X + 2; step X + 1 becomes the point plus Gaussian noise
     of std ``jitter``, and the rest is the demo.  Whether the replay succeeds then depends
     on which side of the boundary the point truly lies.  Points whose contexts hold no demo
-    step jump from a step of one of their own modes instead."""
+    step jump from a step of one of their own modes instead, or from any step where those
+    hold none either (a mode the demos cross in one step holds none)."""
     m, t, d = demos.shape
     modes = probes.demo_modes
     stays = np.zeros(modes.shape, dtype=bool)
     stays[:, : t - 2] = modes[:, : t - 2] == modes[:, 2:]
     steps = {int(c): np.argwhere(stays & (modes == c)) for c in np.unique(modes)}
+    steps = {c: held for c, held in steps.items() if len(held)}
     pick = rng.integers(len(probes.points), size=n)
     context = probes.sides[pick, rng.integers(2, size=n)]
     pairs, inverse = np.unique(probes.sides[pick], axis=0, return_inverse=True)
