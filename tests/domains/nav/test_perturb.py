@@ -131,7 +131,7 @@ def test_replays_aimed_by_uncertainty_detour_to_where_the_grounding_is_unsure():
 def test_probes_of_a_mode_the_demonstrations_cross_in_one_step_jump_from_another_step():
     demos = np.stack([np.linspace(-5, 5, 10), np.zeros(10)], axis=1)[None].astype(np.float32)
     modes = np.array([[0, 0, 0, 1, 2, 2, 2, 2, 2, 2]])  # mode 1 never holds for two steps
-    feasibility = np.zeros((3, 3))  # every transition direct: no context decides, so a point's own modes are
+    feasibility = np.zeros((3, 3))  # every transition direct: no context decides, a point's own modes are tried
     probes = BoundaryProbes(np.array([[0.0, 1.0], [1.0, 1.0]]), np.array([[1, 2], [1, 0]]), modes, feasibility)
     replays = perturb_probe(demos, np.random.default_rng(0), 50, np.array([[-8.0, 8.0], [-8.0, 8.0]]), probes,
                             jitter=0.0)

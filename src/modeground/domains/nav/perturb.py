@@ -78,8 +78,7 @@ def perturb_probe(demos: np.ndarray, rng: np.random.Generator, n: int, bounds: n
     modes = probes.demo_modes
     stays = np.zeros(modes.shape, dtype=bool)
     stays[:, : t - 2] = modes[:, : t - 2] == modes[:, 2:]
-    steps = {int(c): np.argwhere(stays & (modes == c)) for c in np.unique(modes)}
-    steps = {c: held for c, held in steps.items() if len(held)}
+    steps = {int(c): np.argwhere(stays & (modes == c)) for c in np.unique(modes[stays])}
     pick = rng.integers(len(probes.points), size=n)
     context = probes.sides[pick, rng.integers(2, size=n)]
     pairs, inverse = np.unique(probes.sides[pick], axis=0, return_inverse=True)
