@@ -156,6 +156,23 @@ def test_run_nav_on_images_trains_a_cnn_beside_the_state_classifier_and_resumes(
     assert not (tmp_path / "refused").exists()
 
 
+def test_run_nav_on_images_aims_its_rounds_by_a_state_classifier_when_asked(tmp_path):
+    out = tmp_path / "run"
+    result = run("run", "nav", "--modes", 3, "--seed", 0, "--observations", "image", "--image-size", 32,
+                 "--budget", 60, "--sampling", "boundary", "--sampling-rounds", 1, "--aim-on", "states",
+                 "--epochs", 2, "--hypotheses", 2, "--ablations", "none", "--out", out)
+    assert result.exit_code == 0, result.output
+    assert json.loads((out / "probes" / "model_1" / "model.json").read_text())["kind"] == "mlp"
+    assert json.loads((out / "model" / "model.json").read_text())["kind"] == "cnn"
+    assert json.loads((out / "config.json").read_text())["probes"]["aim_on"] == "states"
+    assert json.loads((out / "results.json").read_text())["oracle_calls"] >= 60
+    for extra, message in ((("--budget", 60, "--sampling", "boundary", "--aim-on", "pixels"), "'--aim-on' is 'pixels'"),
+                           (("--refine-rounds", 1, "--aim-on", "states"), "rounds aimed by a state classifier")):
+        refused = run("run", "nav", "--modes", 3, "--observations", "image", *extra, "--out", tmp_path / "refused")
+        assert refused.exit_code == 2 and message in refused.output, refused.output
+    assert not (tmp_path / "refused").exists()
+
+
 def _bad_task(tmp_path):
     path = tmp_path / "bad_task.json"
     path.write_text(json.dumps({"kind": "polygon-nav", "bounds": [[-8, 8], [-8, 8]],

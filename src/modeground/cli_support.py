@@ -119,7 +119,7 @@ def ablation_names(value: Optional[str], domain) -> tuple[str, ...]:
 def finish_run_config(config, domain, seed: int, *, ablations: Optional[str], epochs, hypotheses, restarts,
                        failure_loss=None, backend: str, model, base_url, demos_file, spec, workers=None, demos=None,
                        budget=None, sampling="uniform", sampling_rounds=3, uncertainty="auto", executor="process",
-                       address=None, initial_mode_prior=None, outcome_weight=None):
+                       address=None, initial_mode_prior=None, outcome_weight=None, aim_on=None):
     """The domain's defaults (``config``) with the options a user gave; a ``budget`` replaces
     the domain's replay counts and probe rounds (:func:`modeground.config.with_budget`)."""
     from dataclasses import replace
@@ -133,6 +133,8 @@ def finish_run_config(config, domain, seed: int, *, ablations: Optional[str], ep
     elif sampling != "uniform":
         raise InputError(f"option '--sampling {sampling}' splits a '--budget'; give one")
 
+    if aim_on is not None:
+        config = replace(config, probes=replace(config.probes, aim_on=aim_on))
     changes = {"train": train_config(seed, epochs, hypotheses, config.train, failure_loss, restarts,
                                      initial_mode_prior, outcome_weight),
                "llm": LLMConfig(backend=backend, model=model, base_url=base_url),
@@ -184,6 +186,9 @@ SAMPLING_OPTION = typer.Option("uniform", help="how --budget is spent: uniform (
                                "(40 %% uniform, then rounds aimed where a committee of hypotheses is unsure) or "
                                "boundary (rounds aimed at the learned boundaries)")
 SAMPLING_ROUNDS_OPTION = typer.Option(3, min=1, help="aimed rounds of --sampling active|boundary")
+AIM_ON_OPTION = typer.Option(None, help="what the grounding that aims the rounds of --sampling active|boundary "
+                             "reads: observations (the run's own: images on an image run) or states (a state "
+                             "classifier aims, and the CNN trains once); default: the run's")
 UNCERTAINTY_OPTION = typer.Option("auto", help="what --sampling active aims at: outcome (replays whose success "
                                   "the committee of hypotheses splits on; domains that foresee a replay's states), "
                                   "disagreement (states whose mode it splits on), entropy (of its beliefs); auto: "

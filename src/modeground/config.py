@@ -33,6 +33,7 @@ class ReplayBudget:
 
 AIMS = ("boundary", "uncertainty")
 MEASURES = ("auto", "outcome", "disagreement", "entropy")
+AIM_INPUTS = ("observations", "states")
 SAMPLINGS = {"uniform": None, "active": "uncertainty", "boundary": "boundary"}  # --sampling -> ProbeRounds.aim
 
 
@@ -49,7 +50,10 @@ class ProbeRounds:
     ``training``: ``"fine_tune"`` trains first and fine-tunes after each round
     (``fine_tune`` settings; boundary aims only); ``"retrain"`` trains a model on what
     there is before each round to aim it, and the final model on everything. ``budget``:
-    each round's replays (None: as many as the domain's probes make)."""
+    each round's replays (None: as many as the domain's probes make). ``aim_on``: what the
+    grounding that aims a round reads: the run's own observations, or (``"states"``) the
+    domain's state features where the run classifies images, a cheap classifier that the
+    CNN is then trained once on the replays of (``"retrain"`` only)."""
 
     rounds: int = 0
     training: Literal["fine_tune", "retrain"] = "retrain"
@@ -58,12 +62,18 @@ class ProbeRounds:
     aim: Literal["boundary", "uncertainty"] = "boundary"
     measure: Literal["auto", "outcome", "disagreement", "entropy"] = "auto"
     pool: int = 20
+    aim_on: Literal["observations", "states"] = "observations"
 
     def __post_init__(self) -> None:
         if self.aim not in AIMS:
             raise InputError(f"probe rounds aimed by {self.aim!r}; expected one of {', '.join(AIMS)}")
         if self.measure not in MEASURES:
             raise InputError(f"option '--uncertainty' is {self.measure!r}; expected one of {', '.join(MEASURES)}")
+        if self.aim_on not in AIM_INPUTS:
+            raise InputError(f"option '--aim-on' is {self.aim_on!r}; expected one of {', '.join(AIM_INPUTS)}")
+        if self.aim_on == "states" and self.rounds and self.training != "retrain":
+            raise InputError("rounds aimed by a state classifier train it before each round; expected a '--budget' "
+                             "split by '--sampling boundary' or 'active'")
         if self.aim == "uncertainty" and self.rounds and self.training != "retrain":
             raise InputError("rounds aimed by uncertainty retrain their aiming committee each round; "
                              "expected training 'retrain'")

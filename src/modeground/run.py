@@ -442,13 +442,14 @@ def _retrain_rounds(state: RunState) -> None:
     round's probes, which join the training data."""
     config, probes = state.config, []
     aiming = _aiming_config(config)
+    camera = state.domain.camera() if config.probes.aim_on == "observations" else None
     for round_ in range(1, config.probes.rounds + 1):
         grounding = None
         if not (state.out / "probes" / f"round_{round_}{state.domain.record_suffix}").is_file():
             grounding, _ = fit_grounding(state.spec, state.data, aiming, state.out / "probes" / f"model_{round_}",
                                          resume=True, progress=state.tick(f"probes {round_}: GLiDE",
                                                                           aiming.total_epochs),
-                                         camera=state.domain.camera())
+                                         camera=camera)
         round_data = _probe_round(state, round_, grounding)
         if round_data is not None:
             probes.append(round_data)

@@ -12,6 +12,7 @@ import typer
 from modeground.cli_support import (
     ABLATIONS_HELP,
     ADDRESS_OPTION,
+    AIM_ON_OPTION,
     BACKEND_OPTION,
     BASE_URL_OPTION,
     BUDGET_OPTION,
@@ -180,6 +181,7 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
                                                         f"{NAV_IMAGE_RUN.probes.rounds})"),
             budget: Optional[int] = BUDGET_OPTION, sampling: str = SAMPLING_OPTION,
             sampling_rounds: int = SAMPLING_ROUNDS_OPTION, uncertainty: str = UNCERTAINTY_OPTION,
+            aim_on: Optional[str] = AIM_ON_OPTION,
             observations: str = typer.Option(NAV_SETTINGS.observations, help="what the grounding classifier reads: "
                                              "state (x, y) or image (a top-down camera image, classified by a CNN; "
                                              "the state classifier is trained beside it)"),
@@ -216,7 +218,7 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
                                     workers=workers, budget=budget, sampling=sampling,
                                     executor=executor, address=address,
                                     sampling_rounds=sampling_rounds, uncertainty=uncertainty,
-                                    initial_mode_prior=initial_mode_prior)
+                                    initial_mode_prior=initial_mode_prior, aim_on=aim_on)
         results = run_with_progress(domain, config, out)
     print_run(results, out, ("mode_overlap", "mode_miou", "label_accuracy", "train_seconds"), "mode_overlap",
                "_overlap")

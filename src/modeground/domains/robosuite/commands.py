@@ -12,6 +12,7 @@ import typer
 from modeground.cli_support import (
     ABLATIONS_HELP,
     ADDRESS_OPTION,
+    AIM_ON_OPTION,
     BACKEND_OPTION,
     BASE_URL_OPTION,
     BUDGET_OPTION,
@@ -85,6 +86,7 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
                   restarts: Optional[int] = RESTARTS_OPTION,
                   budget: Optional[int] = BUDGET_OPTION, sampling: str = SAMPLING_OPTION,
                   sampling_rounds: int = SAMPLING_ROUNDS_OPTION, uncertainty: str = UNCERTAINTY_OPTION,
+                  aim_on: Optional[str] = AIM_ON_OPTION,
                   spec: Optional[Path] = SPEC_OPTION,
                   backend: str = BACKEND_OPTION,
                   model: Optional[str] = MODEL_OPTION,
@@ -112,7 +114,7 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
                                     demos_file=demos_file, spec=spec, workers=workers, demos=demos,
                                     executor=executor, address=address,
                                     budget=budget, sampling=sampling, sampling_rounds=sampling_rounds,
-                                    uncertainty=uncertainty)
+                                    uncertainty=uncertainty, aim_on=aim_on)
         results = run_with_progress(domain, config, out)
     print_run(results, out, ("mode_accuracy", "replay_success_fraction"), "mode_accuracy", "_accuracy")
 
