@@ -8,7 +8,7 @@ from modeground.domains.nav.domain import augment, nav_train_config
 from modeground.domains.nav.generator import generate_task
 from modeground.domains.nav.render import TopDownCamera
 from modeground.frames import frames_digest
-from modeground.grounding.fit import Grounding, load_segmenter
+from modeground.grounding.fit import Grounding, fit_grounding, load_segmenter
 from modeground.grounding.train import Trainer
 from modeground.grounding.vision import ImageClassifierConfig, ImageModeClassifier, spatial_softmax
 
@@ -98,3 +98,16 @@ def test_the_first_convolution_keeps_uint8_images_and_gives_conv2d_s_gradients(m
     mine = torch.autograd.grad(out, (weight, bias), grad)
     theirs = torch.autograd.grad(expected, (weight, bias), grad)
     assert all(torch.allclose(a, b, rtol=1e-4, atol=1e-2) for a, b in zip(mine, theirs))
+
+
+def test_an_image_classifier_races_at_its_own_epoch_and_a_state_classifier_at_the_schedule_s(tmp_path):
+    task = generate_task(3, 0)
+    data, _ = augment(task, scripted_demos(task, 3, seed=0), 10, 10, seed=0)
+    config = replace(nav_train_config(), epochs=4, race_epochs=1, image_race_epochs=3, hypotheses=2, batch_size=20,
+                     min_updates=0)
+    raced = {}
+    for name, camera in (("cnn", TopDownCamera(task, size=32)), ("mlp", None)):
+        _, summary = fit_grounding(task.spec(), data, config, tmp_path / name, camera=camera)
+        raced[name] = [entry["epoch"] for entry in summary["history"] if "race_losses" in entry]
+    assert raced == {"cnn": [3], "mlp": [1]}
+

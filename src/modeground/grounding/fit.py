@@ -111,9 +111,16 @@ def fit_grounding(spec: TaskSpec, data: TrajectorySet, config: TrainConfig, out:
 def training_with_camera(config: TrainConfig, spec: TaskSpec, camera: Camera | None) -> TrainConfig:
     """``config`` as an image classifier under ``spec`` trains: it is given whole states,
     and its dynamics loss models the spec's features of them, as a state classifier's
-    does. Modelling every feature instead gave a mode accuracy of 0.443 against 0.472 on
-    Lift seed 0 (development; docs/pixels.md)."""
-    return config if camera is None else replace(config, dynamics_features=tuple(spec.features))
+    does (modelling every feature instead gave a mode accuracy of 0.443 against 0.472 on
+    Lift seed 0, development; docs/pixels.md); it races at ``config.image_race_epochs``
+    where that is set. Why: a CNN's hypotheses separate later than a state classifier's.
+    At the 2D schedule's race, most of the 8 still called every replay alike (balanced
+    label accuracy 0.5), and the race kept one that never learned on 1 of 4 training seeds
+    (5 modes, development seed 10)."""
+    if camera is None:
+        return config
+    return replace(config, dynamics_features=tuple(spec.features),
+                   race_epochs=config.image_race_epochs or config.race_epochs)
 
 
 def load_segmenter(directory: str | Path) -> tuple[Segmenter, TaskSpec | None]:

@@ -86,6 +86,7 @@ class TrainConfig:
     log_failures: bool = False  # L_fail in log space, see losses.log_failure_loss
     dynamics_sees_state: bool = True  # psi of the state too (False: the paper's); see DynamicsModel
     race_by: Literal["labels", "loss"] = "labels"  # what keeps a hypothesis; see Trainer._keep_best
+    image_race_epochs: int | None = None  # an image classifier's race (None: race_epochs); see training_with_camera
     restarts: int = 1  # independent races trained to the end; see train_classifier
     committee: bool = False  # every hypothesis trained to the end and kept (no race): see grounding.uncertainty
     checkpoint_every: int = 25

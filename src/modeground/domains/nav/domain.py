@@ -41,9 +41,10 @@ def nav_train_config() -> TrainConfig:
     L_fail at weight 1). Smaller sets (``--budget``, images, probe rounds that retrain) keep
     those 2400 updates (``min_updates``): on 5-mode development seeds 10-15 at 1000 oracle
     calls with boundary rounds, the median mIoU rose from 0.700 to 0.919 at the default
-    restarts and hypotheses (docs/label-efficiency.md)."""
+    restarts and hypotheses (docs/label-efficiency.md). A CNN races at half its epochs
+    (``image_race_epochs``, :func:`~modeground.grounding.fit.training_with_camera`)."""
     return with_failure_loss(TrainConfig(epochs=60, race_epochs=10, anneal_epochs=20, warmup_epochs=5,
-                                         min_updates=2400), "log")
+                                         min_updates=2400, image_race_epochs=30), "log")
 
 
 OBSERVATIONS = ("state", "image")
