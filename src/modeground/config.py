@@ -51,9 +51,9 @@ class ProbeRounds:
     (``fine_tune`` settings; boundary aims only); ``"retrain"`` trains a model on what
     there is before each round to aim it, and the final model on everything. ``budget``:
     each round's replays (None: as many as the domain's probes make). ``aim_on``: what the
-    grounding that aims a round reads: the run's own observations, or (``"states"``) the
-    domain's state features where the run classifies images, a cheap classifier that the
-    CNN is then trained once on the replays of (``"retrain"`` only)."""
+    grounding that aims each round reads: the run's own observations (images, on an image
+    run), or ``"states"``, the domain's state features, so that an image run trains its CNN
+    once, on every round's replays (``"retrain"`` rounds only)."""
 
     rounds: int = 0
     training: Literal["fine_tune", "retrain"] = "retrain"

@@ -110,4 +110,3 @@ def test_an_image_classifier_races_at_its_own_epoch_and_a_state_classifier_at_th
         _, summary = fit_grounding(task.spec(), data, config, tmp_path / name, camera=camera)
         raced[name] = [entry["epoch"] for entry in summary["history"] if "race_losses" in entry]
     assert raced == {"cnn": [3], "mlp": [1]}
-
