@@ -116,7 +116,8 @@ def training_with_camera(config: TrainConfig, spec: TaskSpec, camera: Camera | N
     where that is set. Why: a CNN's hypotheses separate later than a state classifier's.
     At the 2D schedule's race, most of the 8 still called every replay alike (balanced
     label accuracy 0.5), and the race kept one that never learned on 1 of 4 training seeds
-    (5 modes, development seed 10)."""
+    (5 modes, development seed 10). Record seeds 0 and 3 did not confirm a gain (one
+    better, one worse; docs/pixels.md)."""
     if camera is None:
         return config
     return replace(config, dynamics_features=tuple(spec.features),
