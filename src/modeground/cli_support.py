@@ -75,7 +75,8 @@ SPEC_HELP = "a task spec file to use instead of asking the LLM"
 
 def train_config(seed: int, epochs: Optional[int], hypotheses: Optional[int], base=None,
                   failure_loss: Optional[str] = None, restarts: Optional[int] = None,
-                  initial_mode_prior: Optional[float] = None, outcome_weight: Optional[float] = None):
+                  initial_mode_prior: Optional[float] = None, outcome_weight: Optional[float] = None,
+                  image_encoder: Optional[str] = None):
     """``base`` (default: ``TrainConfig()``, what ``modeground train`` uses) with the command's overrides."""
     from dataclasses import replace
 
@@ -97,6 +98,8 @@ def train_config(seed: int, epochs: Optional[int], hypotheses: Optional[int], ba
         config = replace(config, weights=replace(config.weights, initial_mode_prior=initial_mode_prior))
     if outcome_weight is not None:
         config = replace(config, weights=replace(config.weights, outcome=outcome_weight))
+    if image_encoder is not None:
+        config = replace(config, image_encoder=image_encoder)
     return config
 
 
@@ -119,7 +122,8 @@ def ablation_names(value: Optional[str], domain) -> tuple[str, ...]:
 def finish_run_config(config, domain, seed: int, *, ablations: Optional[str], epochs, hypotheses, restarts,
                        failure_loss=None, backend: str, model, base_url, demos_file, spec, workers=None, demos=None,
                        budget=None, sampling="uniform", sampling_rounds=3, uncertainty="auto", executor="process",
-                       address=None, initial_mode_prior=None, outcome_weight=None, aim_on=None):
+                       address=None, initial_mode_prior=None, outcome_weight=None, aim_on=None,
+                       image_encoder=None):
     """The domain's defaults (``config``) with the options a user gave; a ``budget`` replaces
     the domain's replay counts and probe rounds (:func:`modeground.config.with_budget`)."""
     from dataclasses import replace
@@ -136,7 +140,7 @@ def finish_run_config(config, domain, seed: int, *, ablations: Optional[str], ep
     if aim_on is not None:
         config = replace(config, probes=replace(config.probes, aim_on=aim_on))
     changes = {"train": train_config(seed, epochs, hypotheses, config.train, failure_loss, restarts,
-                                     initial_mode_prior, outcome_weight),
+                                     initial_mode_prior, outcome_weight, image_encoder),
                "llm": LLMConfig(backend=backend, model=model, base_url=base_url),
                "demos_file": str(demos_file) if demos_file else None, "spec_file": str(spec) if spec else None,
                "executor": executor, "address": address}
@@ -189,6 +193,9 @@ SAMPLING_ROUNDS_OPTION = typer.Option(3, min=1, help="aimed rounds of --sampling
 AIM_ON_OPTION = typer.Option(None, help="what the grounding that aims the rounds of --sampling active|boundary "
                              "reads: observations (the run's own: images on an image run) or states (a state "
                              "classifier aims, and the CNN trains once); default: the run's")
+IMAGE_ENCODER_OPTION = typer.Option(None, help="how an image run's CNN encoder learns: end-to-end (by the GLiDE "
+                                    "losses, the paper's) or keypoints (pretrained, without labels, to redraw "
+                                    "each image from its keypoints, then frozen); default: the domain's")
 UNCERTAINTY_OPTION = typer.Option("auto", help="what --sampling active aims at: outcome (replays whose success "
                                   "the committee of hypotheses splits on; domains that foresee a replay's states), "
                                   "disagreement (states whose mode it splits on), entropy (of its beliefs); auto: "

@@ -33,6 +33,9 @@ class Camera(Protocol):
     shape: tuple[int, int, int]  # (H, W, C)
     views: int
     proprio_width: int
+    # whether render() takes any state in the box the training states span (a 2D table seen from
+    # above), not only states it has recorded (a simulator's scenes)
+    renders_any_state: bool
 
     def render(self, states: np.ndarray) -> np.ndarray:
         """``states: (..., D)`` -> ``(..., H, W, C) uint8``."""

@@ -110,3 +110,71 @@ def test_an_image_classifier_races_at_its_own_epoch_and_a_state_classifier_at_th
         _, summary = fit_grounding(task.spec(), data, config, tmp_path / name, camera=camera)
         raced[name] = [entry["epoch"] for entry in summary["history"] if "race_losses" in entry]
     assert raced == {"cnn": [3], "mlp": [1]}
+
+
+def _linear_fit_residual(keypoints: torch.Tensor, states: np.ndarray) -> float:
+    """The share of the (x, y) variance that a linear map of the keypoints leaves unexplained."""
+    a = np.c_[keypoints.detach().numpy(), np.ones(len(states))]
+    residual = states - a @ np.linalg.lstsq(a, states, rcond=None)[0]
+    return float(residual.var(0).sum() / states.var(0).sum())
+
+
+class _ImagesInMemory:
+    """Images as ``pretrain_keypoints`` reads a frame table: ``table[rows] -> (images, proprio)``."""
+
+    def __init__(self, images: torch.Tensor):
+        self.images = images
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+    def __getitem__(self, rows: torch.Tensor):
+        return self.images[rows], None
+
+
+def test_keypoint_pretraining_makes_the_keypoints_follow_the_end_effector():
+    from modeground.grounding.keypoints import KeypointPretraining, pretrain_keypoints
+
+    task = generate_task(3, 0)
+    camera = TopDownCamera(task, size=32)
+    (x0, x1), (y0, y1) = task.bounds
+    rng = np.random.default_rng(0)
+    states = np.stack([rng.uniform(x0, x1, 1500), rng.uniform(y0, y1, 1500)], axis=1).astype(np.float32)
+    images = torch.from_numpy(camera.render(states))
+    model = ImageModeClassifier(ImageClassifierConfig(camera.shape, num_modes=3), seed=0)
+    model.set_normalization(images.numpy())
+    table = _ImagesInMemory(images)
+    before = _linear_fit_residual(model.features(images), states)
+    losses = pretrain_keypoints(model, table, KeypointPretraining(updates=150), seed=0)
+    after = _linear_fit_residual(model.features(images), states)
+    assert losses[-1] < 0.5 * losses[0]
+    assert after < 0.5 * before
+
+
+def test_a_frozen_keypoint_encoder_is_pretrained_once_and_left_alone_by_the_glide_losses(tmp_path):
+    task = generate_task(3, 0)
+    data, _ = augment(task, scripted_demos(task, 3, seed=0), 10, 10, seed=0)
+    camera = TopDownCamera(task, size=32)
+    config = replace(nav_train_config(), epochs=1, race_epochs=1, hypotheses=2, batch_size=20, min_updates=0,
+                     image_encoder="keypoints", keypoint_updates=20, checkpoint_every=1)
+    initial = Trainer(data, task.spec().feasibility_matrix(), config, camera=camera).model
+    models = {}
+    for epochs in (1, 3):
+        trainer = Trainer(data, task.spec().feasibility_matrix(), replace(config, epochs=epochs),
+                          tmp_path / str(epochs), camera=camera)
+        models[epochs] = trainer.run()
+        assert [e for e in trainer.history if "keypoint_reconstruction" in e][0]["epoch"] == 0
+    one, three = models[1], models[3]
+    assert all(torch.equal(a, b) for a, b in zip(one.encoder.parameters(), three.encoder.parameters()))
+    assert not all(torch.equal(a, b) for a, b in zip(initial.encoder.parameters(), one.encoder.parameters()))
+    assert not torch.equal(one.weights[0], three.weights[0])
+    assert not torch.allclose(three.keypoint_scale, torch.ones_like(three.keypoint_scale))
+    resumed = Trainer(data, task.spec().feasibility_matrix(), replace(config, epochs=3), tmp_path / "3", camera=camera)
+    again = resumed.run(resume=True)  # finished: read back, not pretrained again
+    assert not any("keypoint_reconstruction" in e for e in resumed.history[1:])
+    _, _, grid = task.grid(10)
+    images = camera.render(grid)
+    assert np.array_equal(again.predict(images), three.predict(images))
+    three.save(tmp_path / "m")
+    loaded, _ = load_segmenter(tmp_path / "m")
+    assert np.array_equal(loaded.predict(images), three.predict(images))

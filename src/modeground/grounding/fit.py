@@ -117,11 +117,12 @@ def training_with_camera(config: TrainConfig, spec: TaskSpec, camera: Camera | N
     At the 2D schedule's race, most of the 8 still called every replay alike (balanced
     label accuracy 0.5), and the race kept one that never learned on 1 of 4 training seeds
     (5 modes, development seed 10). Record seeds 0 and 3 did not confirm a gain (one
-    better, one worse; docs/pixels.md)."""
+    better, one worse; docs/pixels.md). A frozen keypoint encoder's heads race as a state
+    classifier's do: their inputs are positions from the first update on."""
     if camera is None:
         return config
-    return replace(config, dynamics_features=tuple(spec.features),
-                   race_epochs=config.image_race_epochs or config.race_epochs)
+    later = config.image_race_epochs if config.image_encoder == "end-to-end" else None
+    return replace(config, dynamics_features=tuple(spec.features), race_epochs=later or config.race_epochs)
 
 
 def load_segmenter(directory: str | Path) -> tuple[Segmenter, TaskSpec | None]:

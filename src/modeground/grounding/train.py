@@ -37,7 +37,7 @@ import shutil
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Callable, Literal
+from typing import Callable, Literal, NamedTuple
 
 import numpy as np
 import torch
@@ -54,8 +54,9 @@ from modeground.grounding.losses import (
     outcome_rates,
     total_loss,
 )
+from modeground.grounding.keypoints import KeypointPretraining, pretrain_keypoints
 from modeground.grounding.model import ClassifierConfig, DynamicsModel, ModeClassifier
-from modeground.grounding.vision import ImageClassifierConfig, ImageModeClassifier
+from modeground.grounding.vision import IMAGE_CHUNK, ImageClassifierConfig, ImageModeClassifier
 from modeground.io import atomic_path, json_form, with_defaults, write_json_atomic
 from modeground.metrics import balanced_accuracy, predicted_success
 from modeground.nn import pick_device
@@ -63,6 +64,7 @@ from modeground.nn import pick_device
 EVAL_CHUNK = 1000  # trajectories per forward pass when the whole training set is evaluated
 NORMALIZATION_IMAGES = 4096  # distinct training images the mean image and spread are fitted on
 IMAGE_PRIOR_POINTS = 250  # images per update for the initial-mode prior: 1000, as for states, doubled the time
+PRIOR_IMAGES = 10_000  # a camera that renders any state: images of the box's points, drawn once, the prior's pool
 IMAGE_EVAL_CHUNK = 100  # the same of images: ~3000 distinct images, ~0.5 GB of a CNN's activations
 
 
@@ -87,6 +89,10 @@ class TrainConfig:
     dynamics_sees_state: bool = True  # psi of the state too (False: the paper's); see DynamicsModel
     race_by: Literal["labels", "loss"] = "labels"  # what keeps a hypothesis; see Trainer._keep_best
     image_race_epochs: int | None = None  # an image classifier's race (None: race_epochs); see training_with_camera
+    # how an image classifier's encoder learns: "end-to-end" by the GLiDE losses, the paper's; "keypoints"
+    # pretrained as a keypoint autoencoder for keypoint_updates steps, then frozen (grounding.keypoints)
+    image_encoder: Literal["end-to-end", "keypoints"] = "end-to-end"
+    keypoint_updates: int = KeypointPretraining.updates
     restarts: int = 1  # independent races trained to the end; see train_classifier
     committee: bool = False  # every hypothesis trained to the end and kept (no race): see grounding.uncertainty
     checkpoint_every: int = 25
@@ -103,6 +109,9 @@ class TrainConfig:
             raise ValueError(f"race_by must be 'labels' or 'loss', not {self.race_by!r}")
         if self.restarts < 1:
             raise ValueError(f"restarts must be at least 1, not {self.restarts}")
+        if self.image_encoder not in IMAGE_ENCODERS:
+            raise InputError(f"option '--image-encoder' is {self.image_encoder!r}; expected one of "
+                             f"{', '.join(IMAGE_ENCODERS)}")
 
     @property
     def total_epochs(self) -> int:
@@ -127,6 +136,8 @@ class TrainConfig:
                        warmup_epochs=stretch(self.warmup_epochs), anneal_epochs=stretch(self.anneal_epochs),
                        checkpoint_every=stretch(self.checkpoint_every))
 
+
+IMAGE_ENCODERS = ("end-to-end", "keypoints")
 
 # each form of L_fail at its measured weight (history/nav-measurements.md)
 FAILURE_LOSSES = {"paper": 1.0, "log": 0.5}
@@ -187,6 +198,15 @@ class _Batchable:
     def __len__(self) -> int:
         return len(self.where)
 
+    @torch.no_grad()
+    def encode(self, model: ImageModeClassifier) -> None:
+        """Replaces the images, the distinct ones' and the onsets', by ``model``'s keypoints of them."""
+        self.distinct = _EncodedTable.of(model, self.distinct)
+        if self.onsets is not None:
+            images, proprio = self.onsets.inputs
+            keypoints = torch.cat([model.features(part) for part in images.split(IMAGE_CHUNK)])
+            self.onsets = replace(self.onsets, inputs=Encoded(keypoints, proprio))
+
     def log_beliefs(self, model: ModeClassifier, index=slice(None)) -> torch.Tensor:
         """``(H, B, T, K)`` log-softmax beliefs for the trajectories ``index``, each
         distinct state evaluated (and normalised) once, then gathered back to its steps."""
@@ -223,9 +243,41 @@ class _Batchable:
                           self.lengths[index], weights, pair, failures_keep_final, log_failures)
 
 
+class Encoded(NamedTuple):
+    """What a frozen image encoder made of some images: ``keypoints (B, 2 * keypoints)``, and
+    their ``proprio (B, P)``."""
+
+    keypoints: torch.Tensor
+    proprio: torch.Tensor
+
+
 def classify(model: ModeClassifier | ImageModeClassifier, inputs: torch.Tensor | tuple) -> torch.Tensor:
-    """``model``'s logits of ``inputs``: states, or a :class:`_FrameTable`'s (images, proprioception)."""
+    """``model``'s logits of ``inputs``: states, a :class:`_FrameTable`'s (images,
+    proprioception), or their :class:`Encoded` keypoints."""
+    if isinstance(inputs, Encoded):
+        return model.heads(*inputs)
     return model(*inputs) if isinstance(inputs, tuple) else model(inputs)
+
+
+class _EncodedTable:
+    """A :class:`_FrameTable`'s images as a frozen encoder sees them, indexed the same way:
+    ``table[rows: (B,) int64] -> Encoded``."""
+
+    def __init__(self, keypoints: torch.Tensor, proprio: torch.Tensor):
+        self.keypoints, self.proprio = keypoints, proprio
+
+    @classmethod
+    @torch.no_grad()
+    def of(cls, model: ImageModeClassifier, table: _FrameTable) -> _EncodedTable:
+        chunks = [torch.arange(i, min(i + IMAGE_CHUNK, len(table)), device=table.device)
+                  for i in range(0, len(table), IMAGE_CHUNK)]
+        return cls(torch.cat([model.features(table[rows][0]) for rows in chunks]), table.proprio)
+
+    def __len__(self) -> int:
+        return len(self.keypoints)
+
+    def __getitem__(self, rows: torch.Tensor) -> Encoded:
+        return Encoded(self.keypoints[rows], self.proprio[rows])
 
 
 class _FrameTable:
@@ -370,7 +422,8 @@ class Trainer:
         self.data_sha256 = data.digest()
         self.feasibility = torch.as_tensor(feasibility, dtype=torch.float32, device=self.device)
         self.images = camera is not None
-        self.eval_chunk = IMAGE_EVAL_CHUNK if self.images else EVAL_CHUNK
+        self.frozen_encoder = self.images and config.image_encoder == "keypoints"
+        self.eval_chunk = IMAGE_EVAL_CHUNK if self.images and not self.frozen_encoder else EVAL_CHUNK
         if self.images:
             self.model = ImageModeClassifier(ImageClassifierConfig(
                 camera.shape, feasibility.shape[0], config.hidden, config.hypotheses, views=camera.views,
@@ -387,6 +440,7 @@ class Trainer:
         valid = data.states[data.mask]
         self.model.set_normalization(*self._normalization_sample(valid))
         self.low, self.high = torch.from_numpy(valid.min(0)), torch.from_numpy(valid.max(0))  # the prior's box
+        self.prior_images = self._box_images(camera) if self.images and camera.renders_any_state else None
         self.valid_states = torch.from_numpy(valid).to(self.device) if config.prior_on_states else None
         self.optimizer = self._adam()
         self.generator = torch.Generator().manual_seed(config.seed)
@@ -400,7 +454,10 @@ class Trainer:
         return self.seconds_before + time.perf_counter() - self.started
 
     def _parameters(self) -> list[torch.nn.Parameter]:
-        return [*self.model.parameters(), *(self.dynamics.parameters() if self.dynamics is not None else ())]
+        """What the GLiDE losses train: the classifier (less a frozen encoder) and psi."""
+        frozen = {id(p) for p in self.model.shared_parameters()} if self.frozen_encoder else set()
+        return [*(p for p in self.model.parameters() if id(p) not in frozen),
+                *(self.dynamics.parameters() if self.dynamics is not None else ())]
 
     def _adam(self) -> torch.optim.Adam:
         # foreach: PyTorch picks it only for CUDA tensors, though on a CPU it computes the
@@ -415,8 +472,11 @@ class Trainer:
     # --- the loop --------------------------------------------------------------------
 
     def run(self, resume: bool = False, progress: Callable[[int, dict], None] | None = None) -> ModeClassifier:
-        if resume and self.workdir and (self.workdir / "train_state.json").is_file():
+        resumed = bool(resume and self.workdir and (self.workdir / "train_state.json").is_file())
+        if resumed:
             self._load_state()
+        if self.frozen_encoder:
+            self._freeze_encoder(pretrain=not resumed)
         finished_before = self.epoch >= self.config.epochs and (self.kept_head is not None or self.config.committee)
         if finished_before:
             self.started = time.perf_counter()  # reading finished work back is not part of its time
@@ -457,6 +517,27 @@ class Trainer:
             total += loss.item() / steps
         return {"loss": total / self.model.config.heads, "lr": learning_rate(self.config, self.epoch)}
 
+    def _box_images(self, camera: Camera) -> _FrameTable:
+        """``PRIOR_IMAGES`` images of points drawn uniformly from the prior's box (a fixed
+        draw), where the prior's points are drawn from."""
+        generator = torch.Generator().manual_seed(self.config.seed)
+        points = self.low + (self.high - self.low) * torch.rand(PRIOR_IMAGES, len(self.low), generator=generator)
+        images = camera.render(points.numpy())
+        return _FrameTable(lambda rows: images[rows], camera.proprio(points.numpy()), self.device)
+
+    def _freeze_encoder(self, pretrain: bool) -> None:
+        """Pretrains the encoder as a keypoint autoencoder on the distinct training images
+        (unless resumed: the saved encoder is the pretrained one), then trains on its
+        keypoints of them, standardised (:mod:`~modeground.grounding.keypoints`)."""
+        if pretrain:
+            losses = pretrain_keypoints(self.model, self.data.distinct,
+                                        KeypointPretraining(updates=self.config.keypoint_updates), self.config.seed)
+            self.history.append({"epoch": 0, "keypoint_reconstruction": losses})
+        self.data.encode(self.model)
+        self.model.set_keypoint_normalization(self.data.distinct.keypoints)
+        if self.prior_images is not None:
+            self.prior_images = _EncodedTable.of(self.model, self.prior_images)
+
     def _normalization_sample(self, valid: np.ndarray) -> tuple[np.ndarray, ...]:
         """What the classifier's input standardisation is fitted on: the valid states, or
         up to ``NORMALIZATION_IMAGES`` distinct training images and their proprioception
@@ -469,13 +550,19 @@ class Trainer:
 
     def _prior_points(self) -> torch.Tensor:
         """Where the initial-mode prior acts: points drawn uniformly from the box the
-        training states span, or training states (``prior_on_states``); an image
-        classifier's are up to ``IMAGE_PRIOR_POINTS`` training images, as images of the box's
-        points are not to be had."""
+        training states span, or training states (``prior_on_states``). An image
+        classifier's are images of the box's points where its camera renders any state
+        (from ``prior_images``), else training images, up to ``IMAGE_PRIOR_POINTS`` unless
+        its encoder is frozen. Why not training images where there is a choice: they are
+        the demonstrations' paths and the replays', through every mode, and a prior that
+        pulls them to the first mode fights the labels (5 modes, development seed 10, a
+        frozen encoder: every hypothesis at label accuracy 0.5 at the race)."""
         if self.images:
-            count = min(self.config.prior_points, IMAGE_PRIOR_POINTS)
-            pick = torch.randint(len(self.data.distinct), (count,), generator=self.generator)
-            return self.data.distinct[pick]
+            count = self.config.prior_points if self.frozen_encoder else min(self.config.prior_points,
+                                                                               IMAGE_PRIOR_POINTS)
+            pool = self.data.distinct if self.prior_images is None else self.prior_images
+            pick = torch.randint(len(pool), (count,), generator=self.generator)
+            return pool[pick]
         if self.config.prior_on_states:
             pick = torch.randint(len(self.valid_states), (self.config.prior_points,), generator=self.generator)
             return self.valid_states[pick.to(self.device)]

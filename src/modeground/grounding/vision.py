@@ -139,6 +139,8 @@ class ImageModeClassifier(nn.Module):
         self.register_buffer("input_scale", torch.ones(()))
         self.register_buffer("proprio_mean", torch.zeros(config.proprio))
         self.register_buffer("proprio_scale", torch.ones(config.proprio))
+        self.register_buffer("keypoint_mean", torch.zeros(2 * channels))
+        self.register_buffer("keypoint_scale", torch.ones(2 * channels))
 
     @property
     def device(self) -> torch.device:
@@ -172,16 +174,27 @@ class ImageModeClassifier(nn.Module):
         x = _ImageConvolution.apply(images, weight, first.bias, first.stride[0], groups)
         return spatial_softmax(self.encoder[1:](x - offset))
 
+    def set_keypoint_normalization(self, keypoints: torch.Tensor) -> None:
+        """Standardise the keypoints the heads see by each one's mean and deviation over
+        ``keypoints: (M, 2 * keypoints)``, as a frozen encoder's are
+        (:mod:`~modeground.grounding.keypoints`)."""
+        self.keypoint_mean.copy_(keypoints.mean(0))
+        self.keypoint_scale.copy_(keypoints.std(0).clamp_min(1e-3))
+
     def forward(self, images: torch.Tensor, proprio: torch.Tensor | None = None) -> torch.Tensor:
         lead = images.shape[:-3]
-        features = self.features(images.reshape(-1, *images.shape[-3:]))
+        x = self.heads(self.features(images.reshape(-1, *images.shape[-3:])), proprio)
+        return x.reshape(self.config.heads, *lead, self.config.num_modes)
+
+    def heads(self, keypoints: torch.Tensor, proprio: torch.Tensor | None = None) -> torch.Tensor:
+        """``keypoints: (B, 2 * keypoints)`` the encoder's, ``proprio: (..., P)`` -> logits ``(heads, B, K)``."""
+        features = (keypoints - self.keypoint_mean) / self.keypoint_scale
         if self.config.proprio:
             if proprio is None:
                 raise ValueError(f"this classifier reads {self.config.proprio} proprioceptive inputs beside the images")
             proprio = (proprio.reshape(-1, self.config.proprio) - self.proprio_mean) / self.proprio_scale
             features = torch.cat([features, proprio], dim=1)
-        x = batched_forward(features[None].expand(self.config.heads, -1, -1), self.weights, self.biases)
-        return x.reshape(self.config.heads, *lead, self.config.num_modes)
+        return batched_forward(features[None].expand(self.config.heads, -1, -1), self.weights, self.biases)
 
     def beliefs(self, images: torch.Tensor, proprio: torch.Tensor | None = None) -> torch.Tensor:
         return torch.softmax(self.forward(images, proprio), dim=-1)
@@ -191,7 +204,7 @@ class ImageModeClassifier(nn.Module):
         single = type(self)(ImageClassifierConfig(**{**asdict(self.config), "heads": 1}))
         with torch.no_grad():
             single.encoder.load_state_dict(self.encoder.state_dict())
-            for name in ("input_mean", "input_scale", "proprio_mean", "proprio_scale"):
+            for name in ("input_mean", "input_scale", "proprio_mean", "proprio_scale", "keypoint_mean", "keypoint_scale"):
                 getattr(single, name).copy_(getattr(self, name))
             for dst, src in zip([*single.weights, *single.biases], [*self.weights, *self.biases]):
                 dst.copy_(src[head:head + 1])
@@ -219,7 +232,8 @@ class ImageModeClassifier(nn.Module):
     def load(cls, directory: str | Path) -> ImageModeClassifier:
         raw, tensors = read_checkpoint(directory)
         model = cls(ImageClassifierConfig(**{**raw, **{k: tuple(raw[k]) for k in ("image_shape", "hidden", "channels")}}))
-        for name in ("proprio_mean", "proprio_scale"):  # none in a checkpoint of 0.5.0, which read images alone
+        # none in a checkpoint of 0.5.0, which read images alone, or before 0.17.0, whose keypoints were not standardised
+        for name in ("proprio_mean", "proprio_scale", "keypoint_mean", "keypoint_scale"):
             tensors.setdefault(name, getattr(model, name))
         model.load_state_dict(tensors)
         return model

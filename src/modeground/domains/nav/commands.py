@@ -13,6 +13,7 @@ from modeground.cli_support import (
     ABLATIONS_HELP,
     ADDRESS_OPTION,
     AIM_ON_OPTION,
+    IMAGE_ENCODER_OPTION,
     BACKEND_OPTION,
     BASE_URL_OPTION,
     BUDGET_OPTION,
@@ -186,6 +187,7 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
                                              "state (x, y) or image (a top-down camera image, classified by a CNN; "
                                              "the state classifier is trained beside it)"),
             image_size: int = typer.Option(NAV_SETTINGS.image_size, help="the camera image's side in pixels"),
+            image_encoder: Optional[str] = IMAGE_ENCODER_OPTION,
             spec: Optional[Path] = SPEC_OPTION,
             backend: str = BACKEND_OPTION,
             model: Optional[str] = MODEL_OPTION,
@@ -218,7 +220,8 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
                                     workers=workers, budget=budget, sampling=sampling,
                                     executor=executor, address=address,
                                     sampling_rounds=sampling_rounds, uncertainty=uncertainty,
-                                    initial_mode_prior=initial_mode_prior, aim_on=aim_on)
+                                    initial_mode_prior=initial_mode_prior, aim_on=aim_on,
+                                    image_encoder=image_encoder)
         results = run_with_progress(domain, config, out)
     print_run(results, out, ("mode_overlap", "mode_miou", "label_accuracy", "train_seconds"), "mode_overlap",
                "_overlap")

@@ -39,6 +39,7 @@ class TopDownCamera:
     marker_radius: float = 3.0
     views = 1
     proprio_width = 0  # the image is the whole state
+    renders_any_state = True
 
     def __post_init__(self) -> None:
         self.table = self._table()

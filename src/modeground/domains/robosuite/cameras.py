@@ -130,6 +130,7 @@ class SceneCamera:
         names = list(feature_names)
         self.proprio_columns = [i for i, name in enumerate(names) if name.split("[")[0] in PROPRIO]
         self.proprio_width = len(self.proprio_columns)
+        self.renders_any_state = False  # a feature row does not hold the scene: only recorded rows are rendered
         self._rows: dict[bytes, int] = {}
         self._states: list[np.ndarray] = []
         self._cache: OrderedDict[int, np.ndarray] = OrderedDict()
