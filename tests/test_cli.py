@@ -129,11 +129,13 @@ def test_run_nav_spends_a_budget_by_the_sampling_and_refuses_it_beside_explicit_
 def test_run_nav_on_images_trains_a_cnn_beside_the_state_classifier_and_resumes(tmp_path):
     out = tmp_path / "run"
     args = ("run", "nav", "--modes", 3, "--seed", 0, "--observations", "image", "--image-size", 32,
-            "--n-success", 40, "--n-fail", 40, "--epochs", 3, "--hypotheses", 2, "--out", out)
+            "--n-success", 40, "--n-fail", 40, "--epochs", 3, "--hypotheses", 2, "--keypoint-updates", 10, "--out", out)
     result = run(*args)
     assert result.exit_code == 0, result.output
     results = json.loads((out / "results.json").read_text())
     assert json.loads((out / "model" / "model.json").read_text())["kind"] == "cnn"
+    trained = json.loads((out / "model" / "train.json").read_text())
+    assert trained["config"]["image_encoder"] == "keypoints" and trained["config"]["keypoint_updates"] == 10
     assert json.loads((out / "ablations" / "states" / "model.json").read_text())["kind"] == "mlp"
     assert 0 <= results["mode_miou"] <= 1 and 0 <= results["ablations"]["states"]["mode_miou"] <= 1
     assert results["replays"] == 80 and "probes" not in results
@@ -160,13 +162,15 @@ def test_run_nav_on_images_aims_its_rounds_by_a_state_classifier_when_asked(tmp_
     out = tmp_path / "run"
     result = run("run", "nav", "--modes", 3, "--seed", 0, "--observations", "image", "--image-size", 32,
                  "--budget", 60, "--sampling", "boundary", "--sampling-rounds", 1, "--aim-on", "states",
-                 "--epochs", 2, "--hypotheses", 2, "--ablations", "none", "--out", out)
+                 "--epochs", 2, "--hypotheses", 2, "--ablations", "none", "--image-encoder", "end-to-end", "--out", out)
     assert result.exit_code == 0, result.output
     assert json.loads((out / "probes" / "model_1" / "model.json").read_text())["kind"] == "mlp"
     assert json.loads((out / "model" / "model.json").read_text())["kind"] == "cnn"
     assert json.loads((out / "config.json").read_text())["probes"]["aim_on"] == "states"
     assert json.loads((out / "results.json").read_text())["oracle_calls"] >= 60
+    assert json.loads((out / "model" / "train.json").read_text())["config"]["image_encoder"] == "end-to-end"
     for extra, message in ((("--budget", 60, "--sampling", "boundary", "--aim-on", "pixels"), "'--aim-on' is 'pixels'"),
+                           (("--image-encoder", "autoencoder"), "'--image-encoder' is 'autoencoder'"),
                            (("--refine-rounds", 1, "--aim-on", "states"), "rounds aimed by a state classifier")):
         refused = run("run", "nav", "--modes", 3, "--observations", "image", *extra, "--out", tmp_path / "refused")
         assert refused.exit_code == 2 and message in refused.output, refused.output

@@ -40,7 +40,8 @@ def test_training_on_images_writes_its_frames_once_and_moves_the_encoder(tmp_pat
     demos = scripted_demos(task, 3, seed=0)
     data, _ = augment(task, demos, 20, 20, seed=0)
     camera = TopDownCamera(task, size=32)
-    config = replace(nav_train_config(), epochs=2, race_epochs=1, hypotheses=2, batch_size=20, min_updates=0)
+    config = replace(nav_train_config(), epochs=2, race_epochs=1, hypotheses=2, batch_size=20, min_updates=0,
+                     image_encoder="end-to-end")
     trainer = Trainer(data, task.spec().feasibility_matrix(), config, tmp_path / "model", camera=camera)
     frames = tmp_path / "model" / "frames.h5"
     assert frames_digest(frames) == data.digest()
@@ -100,16 +101,19 @@ def test_the_first_convolution_keeps_uint8_images_and_gives_conv2d_s_gradients(m
     assert all(torch.allclose(a, b, rtol=1e-4, atol=1e-2) for a, b in zip(mine, theirs))
 
 
-def test_an_image_classifier_races_at_its_own_epoch_and_a_state_classifier_at_the_schedule_s(tmp_path):
+def test_an_end_to_end_cnn_races_at_its_own_epoch_and_a_state_classifier_or_frozen_encoder_at_the_schedule_s(
+        tmp_path):
     task = generate_task(3, 0)
     data, _ = augment(task, scripted_demos(task, 3, seed=0), 10, 10, seed=0)
     config = replace(nav_train_config(), epochs=4, race_epochs=1, image_race_epochs=3, hypotheses=2, batch_size=20,
-                     min_updates=0)
+                     min_updates=0, keypoint_updates=5)
     raced = {}
-    for name, camera in (("cnn", TopDownCamera(task, size=32)), ("mlp", None)):
-        _, summary = fit_grounding(task.spec(), data, config, tmp_path / name, camera=camera)
+    for name, camera, encoder in (("cnn", TopDownCamera(task, size=32), "end-to-end"),
+                                  ("keypoints", TopDownCamera(task, size=32), "keypoints"), ("mlp", None, "keypoints")):
+        _, summary = fit_grounding(task.spec(), data, replace(config, image_encoder=encoder), tmp_path / name,
+                                   camera=camera)
         raced[name] = [entry["epoch"] for entry in summary["history"] if "race_losses" in entry]
-    assert raced == {"cnn": [3], "mlp": [1]}
+    assert raced == {"cnn": [3], "keypoints": [1], "mlp": [1]}
 
 
 def _linear_fit_residual(keypoints: torch.Tensor, states: np.ndarray) -> float:
@@ -178,3 +182,23 @@ def test_a_frozen_keypoint_encoder_is_pretrained_once_and_left_alone_by_the_glid
     three.save(tmp_path / "m")
     loaded, _ = load_segmenter(tmp_path / "m")
     assert np.array_equal(loaded.predict(images), three.predict(images))
+
+
+class _RecordedScenesCamera(TopDownCamera):
+    """A camera that, like a simulator's, renders only the states it has recorded."""
+
+    renders_any_state = False
+
+
+def test_the_initial_mode_prior_sees_images_of_the_whole_box_where_the_camera_renders_any_state():
+    task = generate_task(3, 0)
+    data, _ = augment(task, scripted_demos(task, 3, seed=0), 10, 10, seed=0)
+    config = replace(nav_train_config(), hypotheses=2, batch_size=20, min_updates=0)
+    training_images = {}
+    for name, camera in (("any", TopDownCamera(task, size=32)), ("recorded", _RecordedScenesCamera(task, size=32))):
+        trainer = Trainer(data, task.spec().feasibility_matrix(), config, camera=camera)
+        seen = {image.tobytes() for image in trainer.data.distinct[torch.arange(len(trainer.data.distinct))][0].numpy()}
+        prior, _ = trainer._prior_points()
+        training_images[name] = np.mean([image.tobytes() in seen for image in prior.numpy()])
+    assert training_images["recorded"] == 1.0
+    assert training_images["any"] < 0.1

@@ -33,7 +33,7 @@ class KeypointPretraining:
     ``sigma``: a keypoint's blob's standard deviation in image units ([-1, 1] across);
     ``width``: the decoder's channels."""
 
-    updates: int = 1500
+    updates: int = 3000
     batch: int = 64
     lr: float = 1e-3
     sigma: float = 0.1
@@ -41,8 +41,8 @@ class KeypointPretraining:
 
 
 class KeypointDecoder(nn.Module):
-    """``blobs: (B, K, h, w)`` -> ``(B, C, 2h, 2w)``, the image at half its resolution
-    (the encoder's maps are a quarter of it)."""
+    """``blobs: (B, K, h, w)`` -> ``(B, C, 2h, 2w)``, the image at twice the resolution of
+    the encoder's maps."""
 
     def __init__(self, keypoints: int, channels: int, width: int):
         super().__init__()
@@ -68,10 +68,11 @@ def keypoint_blobs(keypoints: torch.Tensor, size: tuple[int, int], sigma: float)
 
 
 def reconstruction_target(model: ImageModeClassifier, images: torch.Tensor) -> torch.Tensor:
-    """``images: (B, H, W, C) uint8`` -> ``(B, C, H/2, W/2)``, standardised as the encoder
-    sees them (less the mean image, over the spread) and averaged over 2 x 2 pixels."""
+    """``images: (B, H, W, C) uint8`` -> ``(B, C, 2h, 2w)`` at twice the encoder's map size
+    (h, w), standardised as the encoder sees them (less the mean image, over the spread)
+    and averaged over the pixels of each target cell."""
     standard = (images.float() - model.input_mean) / model.input_scale
-    return F.avg_pool2d(standard.permute(0, 3, 1, 2), 2)
+    return F.avg_pool2d(standard.permute(0, 3, 1, 2), model.config.patch // 2)
 
 
 def pretrain_keypoints(model: ImageModeClassifier, table, config: KeypointPretraining, seed: int) -> list[float]:

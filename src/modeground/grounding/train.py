@@ -46,6 +46,7 @@ from safetensors.torch import load_file, save_file
 from modeground.data import TrajectorySet
 from modeground.errors import InputError
 from modeground.frames import Camera, FrameReader, frames_digest, write_frames
+from modeground.grounding.keypoints import KeypointPretraining, pretrain_keypoints
 from modeground.grounding.losses import (
     LossWeights,
     dynamics_steps,
@@ -54,7 +55,6 @@ from modeground.grounding.losses import (
     outcome_rates,
     total_loss,
 )
-from modeground.grounding.keypoints import KeypointPretraining, pretrain_keypoints
 from modeground.grounding.model import ClassifierConfig, DynamicsModel, ModeClassifier
 from modeground.grounding.vision import IMAGE_CHUNK, ImageClassifierConfig, ImageModeClassifier
 from modeground.io import atomic_path, json_form, with_defaults, write_json_atomic

@@ -87,6 +87,8 @@ def spatial_softmax(maps: torch.Tensor, temperature: float = 0.05) -> torch.Tens
     return torch.cat([(weights.sum(3) * rows).sum(2), (weights.sum(2) * cols).sum(2)], dim=1)
 
 
+# the buffers that standardise a classifier's inputs, its images' first
+NORMALIZATIONS = ("input_mean", "input_scale", "proprio_mean", "proprio_scale", "keypoint_mean", "keypoint_scale")
 IMAGE_CHUNK = 1024  # images made float at once by the first convolution: 170 MB of 84 x 84 x 6
 
 
@@ -204,7 +206,7 @@ class ImageModeClassifier(nn.Module):
         single = type(self)(ImageClassifierConfig(**{**asdict(self.config), "heads": 1}))
         with torch.no_grad():
             single.encoder.load_state_dict(self.encoder.state_dict())
-            for name in ("input_mean", "input_scale", "proprio_mean", "proprio_scale", "keypoint_mean", "keypoint_scale"):
+            for name in NORMALIZATIONS:
                 getattr(single, name).copy_(getattr(self, name))
             for dst, src in zip([*single.weights, *single.biases], [*self.weights, *self.biases]):
                 dst.copy_(src[head:head + 1])
@@ -232,8 +234,8 @@ class ImageModeClassifier(nn.Module):
     def load(cls, directory: str | Path) -> ImageModeClassifier:
         raw, tensors = read_checkpoint(directory)
         model = cls(ImageClassifierConfig(**{**raw, **{k: tuple(raw[k]) for k in ("image_shape", "hidden", "channels")}}))
-        # none in a checkpoint of 0.5.0, which read images alone, or before 0.17.0, whose keypoints were not standardised
-        for name in ("proprio_mean", "proprio_scale", "keypoint_mean", "keypoint_scale"):
+        # none in a checkpoint of 0.5.0 (images alone) or before 0.17.0 (keypoints not standardised)
+        for name in NORMALIZATIONS[2:]:
             tensors.setdefault(name, getattr(model, name))
         model.load_state_dict(tensors)
         return model

@@ -13,7 +13,6 @@ from modeground.cli_support import (
     ABLATIONS_HELP,
     ADDRESS_OPTION,
     AIM_ON_OPTION,
-    IMAGE_ENCODER_OPTION,
     BACKEND_OPTION,
     BASE_URL_OPTION,
     BUDGET_OPTION,
@@ -22,6 +21,8 @@ from modeground.cli_support import (
     EXECUTOR_OPTION,
     FAILURE_LOSS_HELP,
     HYPOTHESES_OPTION,
+    IMAGE_ENCODER_OPTION,
+    KEYPOINT_UPDATES_OPTION,
     MODEL_OPTION,
     RESTARTS_OPTION,
     RUN_OUT_OPTION,
@@ -188,6 +189,7 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
                                              "the state classifier is trained beside it)"),
             image_size: int = typer.Option(NAV_SETTINGS.image_size, help="the camera image's side in pixels"),
             image_encoder: Optional[str] = IMAGE_ENCODER_OPTION,
+            keypoint_updates: Optional[int] = KEYPOINT_UPDATES_OPTION,
             spec: Optional[Path] = SPEC_OPTION,
             backend: str = BACKEND_OPTION,
             model: Optional[str] = MODEL_OPTION,
@@ -221,7 +223,7 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
                                     executor=executor, address=address,
                                     sampling_rounds=sampling_rounds, uncertainty=uncertainty,
                                     initial_mode_prior=initial_mode_prior, aim_on=aim_on,
-                                    image_encoder=image_encoder)
+                                    image_encoder=image_encoder, keypoint_updates=keypoint_updates)
         results = run_with_progress(domain, config, out)
     print_run(results, out, ("mode_overlap", "mode_miou", "label_accuracy", "train_seconds"), "mode_overlap",
                "_overlap")

@@ -42,9 +42,13 @@ def nav_train_config() -> TrainConfig:
     those 2400 updates (``min_updates``): on 5-mode development seeds 10-15 at 1000 oracle
     calls with boundary rounds, the median mIoU rose from 0.700 to 0.919 at the default
     restarts and hypotheses (docs/label-efficiency.md). A CNN races at half its epochs
-    (``image_race_epochs``, :func:`~modeground.grounding.fit.training_with_camera`)."""
+    (``image_race_epochs``, :func:`~modeground.grounding.fit.training_with_camera`) where
+    it is trained end to end; by default its encoder is a frozen keypoint autoencoder
+    (``image_encoder``, :mod:`~modeground.grounding.keypoints`): on the 5-mode development
+    seed 10's 2000 replays, mIoU 0.811 against 0.584 end to end, in a third of the time
+    (docs/pixels.md)."""
     return with_failure_loss(TrainConfig(epochs=60, race_epochs=10, anneal_epochs=20, warmup_epochs=5,
-                                         min_updates=2400, image_race_epochs=30), "log")
+                                         min_updates=2400, image_race_epochs=30, image_encoder="keypoints"), "log")
 
 
 OBSERVATIONS = ("state", "image")

@@ -20,6 +20,8 @@ from modeground.cli_support import (
     EPOCHS_OPTION,
     EXECUTOR_OPTION,
     HYPOTHESES_OPTION,
+    IMAGE_ENCODER_OPTION,
+    KEYPOINT_UPDATES_OPTION,
     MODEL_OPTION,
     RESTARTS_OPTION,
     RUN_OUT_OPTION,
@@ -82,6 +84,8 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
                                                    "mask (the object's mask in the eye-in-hand view), the last two "
                                                    "with the end effector's pose and the gripper, by a CNN"),
                   image_size: int = typer.Option(84, help="the camera images' side in pixels"),
+                  image_encoder: Optional[str] = IMAGE_ENCODER_OPTION,
+                  keypoint_updates: Optional[int] = KEYPOINT_UPDATES_OPTION,
                   epochs: Optional[int] = EPOCHS_OPTION, hypotheses: Optional[int] = HYPOTHESES_OPTION,
                   restarts: Optional[int] = RESTARTS_OPTION,
                   budget: Optional[int] = BUDGET_OPTION, sampling: str = SAMPLING_OPTION,
@@ -114,7 +118,7 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
                                     demos_file=demos_file, spec=spec, workers=workers, demos=demos,
                                     executor=executor, address=address,
                                     budget=budget, sampling=sampling, sampling_rounds=sampling_rounds,
-                                    uncertainty=uncertainty, aim_on=aim_on)
+                                    uncertainty=uncertainty, aim_on=aim_on, image_encoder=image_encoder, keypoint_updates=keypoint_updates)
         results = run_with_progress(domain, config, out)
     print_run(results, out, ("mode_accuracy", "replay_success_fraction"), "mode_accuracy", "_accuracy")
 
