@@ -34,7 +34,7 @@ class Camera(Protocol):
     views: int
     proprio_width: int
     # whether render() takes any state in the box the training states span (a 2D table seen from
-    # above), not only states it has recorded (a simulator's scenes)
+    # above), not only states it has recorded (a simulator's scenes); False where a camera lacks it
     renders_any_state: bool
 
     def render(self, states: np.ndarray) -> np.ndarray:

@@ -440,7 +440,8 @@ class Trainer:
         valid = data.states[data.mask]
         self.model.set_normalization(*self._normalization_sample(valid))
         self.low, self.high = torch.from_numpy(valid.min(0)), torch.from_numpy(valid.max(0))  # the prior's box
-        self.prior_images = self._box_images(camera) if self.images and camera.renders_any_state else None
+        any_state = self.images and getattr(camera, "renders_any_state", False)  # a user's camera may not say
+        self.prior_images = self._box_images(camera) if any_state else None
         self.valid_states = torch.from_numpy(valid).to(self.device) if config.prior_on_states else None
         self.optimizer = self._adam()
         self.generator = torch.Generator().manual_seed(config.seed)
@@ -556,7 +557,8 @@ class Trainer:
         its encoder is frozen. Why not training images where there is a choice: they are
         the demonstrations' paths and the replays', through every mode, and a prior that
         pulls them to the first mode fights the labels (5 modes, development seed 10, a
-        frozen encoder: every hypothesis at label accuracy 0.5 at the race)."""
+        frozen encoder, prior weight 1.0: mIoU 0.059 on training images, 0.717 on the
+        box's; docs/pixels.md)."""
         if self.images:
             count = self.config.prior_points if self.frozen_encoder else min(self.config.prior_points,
                                                                                IMAGE_PRIOR_POINTS)
