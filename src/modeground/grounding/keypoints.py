@@ -10,7 +10,7 @@ decoder must redraw the image (less its mean) from those blobs (KeyNet, Jakab et
 2018; the spatial autoencoders of Finn et al. 2016). What moves in the images, the end
 effector, is all the blobs can explain, so the keypoints come to follow it. The encoder
 is then frozen, its keypoints standardised like states, and the GLiDE losses train the
-heads on them: on a CPU that is the state classifier's cost, not a CNN's.
+heads on them, at about a state classifier's cost once the keypoints are computed.
 
 ``pretrain_keypoints(model, table, config)`` trains ``model``'s encoder in place;
 ``table[rows: (B,) int64] -> (images (B, H, W, C) uint8, proprio)`` gives the images.
@@ -31,7 +31,11 @@ from modeground.grounding.vision import ImageModeClassifier
 class KeypointPretraining:
     """``updates`` Adam steps on batches of ``batch`` distinct training images at ``lr``;
     ``sigma``: a keypoint's blob's standard deviation in image units ([-1, 1] across);
-    ``width``: the decoder's channels."""
+    ``width``: the decoder's channels. Why 3000 updates (about 2 minutes of 64 x 64 images on
+    2 CPU cores): on the 5-mode development seed 10, the keypoints of 1500 gave a GLiDE mIoU
+    of 0.717 and those of 3000 0.811; an MLP on the true modes gave 0.896 and 0.921, against
+    0.960 on the (x, y) state. A sigma of 0.05 or 0.2, or a learning rate of 3e-3, did no better
+    (docs/pixels.md)."""
 
     updates: int = 3000
     batch: int = 64

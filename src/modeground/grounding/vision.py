@@ -19,6 +19,11 @@ as robomimic gives each camera its own, since one view's pixels say nothing abou
 another's are. Proprioception (``proprio`` low-dimensional features: the end effector's
 pose and the gripper, say), standardised like states, joins the keypoints at the heads.
 
+The encoder learns end to end, or is pretrained as a keypoint autoencoder and frozen
+(:mod:`~modeground.grounding.keypoints`); then its keypoints are standardised before the
+heads (``keypoint_mean``, ``keypoint_scale``; the identity otherwise), and ``heads`` is what
+training calls on keypoints computed once.
+
 ``forward(images: (..., H, W, C) uint8, proprio: (..., P) float32 | None) -> logits
 (heads, ..., K)``. A checkpoint is a
 ``model.safetensors`` and a ``model.json`` of kind ``"cnn"``, as for the state classifier.

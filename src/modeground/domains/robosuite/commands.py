@@ -118,7 +118,8 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
                                     demos_file=demos_file, spec=spec, workers=workers, demos=demos,
                                     executor=executor, address=address,
                                     budget=budget, sampling=sampling, sampling_rounds=sampling_rounds,
-                                    uncertainty=uncertainty, aim_on=aim_on, image_encoder=image_encoder, keypoint_updates=keypoint_updates)
+                                    uncertainty=uncertainty, aim_on=aim_on, image_encoder=image_encoder,
+                                    keypoint_updates=keypoint_updates)
         results = run_with_progress(domain, config, out)
     print_run(results, out, ("mode_accuracy", "replay_success_fraction"), "mode_accuracy", "_accuracy")
 
