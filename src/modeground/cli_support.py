@@ -199,7 +199,7 @@ IMAGE_ENCODER_OPTION = typer.Option(None, help="how an image run's CNN encoder l
                                     "losses, the paper's) or keypoints (pretrained, without labels, to redraw "
                                     "each image from its keypoints, then frozen); default: the domain's")
 KEYPOINT_UPDATES_OPTION = typer.Option(None, min=1, help="Adam steps of the keypoint autoencoder that "
-                                       "--image-encoder keypoints pretrains (default 3000: about 2 minutes of 64 x 64 "
+                                       "--image-encoder keypoints pretrains (default 3000: one to two minutes of 64 x 64 "
                                        "images on 2 CPU cores)")
 UNCERTAINTY_OPTION = typer.Option("auto", help="what --sampling active aims at: outcome (replays whose success "
                                   "the committee of hypotheses splits on; domains that foresee a replay's states), "

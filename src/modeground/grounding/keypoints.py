@@ -31,8 +31,8 @@ from modeground.grounding.vision import ImageModeClassifier
 class KeypointPretraining:
     """``updates`` Adam steps on batches of ``batch`` distinct training images at ``lr``;
     ``sigma``: a keypoint's blob's standard deviation in image units ([-1, 1] across);
-    ``width``: the decoder's channels. Why 3000 updates (about 2 minutes of 64 x 64 images on
-    2 CPU cores): on the 5-mode development seed 10, the keypoints of 1500 gave a GLiDE mIoU
+    ``width``: the decoder's channels. Why 3000 updates (one to two minutes of 64 x 64 images
+    on 2 CPU cores): on the 5-mode development seed 10, the keypoints of 1500 gave a GLiDE mIoU
     of 0.717 and those of 3000 0.811; an MLP on the true modes gave 0.896 and 0.921, against
     0.960 on the (x, y) state. A sigma of 0.05 or 0.2, or a learning rate of 3e-3, did no better
     (docs/pixels.md)."""
