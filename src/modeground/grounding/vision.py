@@ -194,7 +194,7 @@ class ImageModeClassifier(nn.Module):
         return x.reshape(self.config.heads, *lead, self.config.num_modes)
 
     def heads(self, keypoints: torch.Tensor, proprio: torch.Tensor | None = None) -> torch.Tensor:
-        """``keypoints: (B, 2 * keypoints)`` the encoder's, ``proprio: (..., P)`` -> logits ``(heads, B, K)``."""
+        """``keypoints: (B, 2 * keypoints)`` the encoder's, ``proprio: (B, P)`` -> logits ``(heads, B, K)``."""
         features = (keypoints - self.keypoint_mean) / self.keypoint_scale
         if self.config.proprio:
             if proprio is None:
