@@ -9,7 +9,7 @@ from modeground.domains.nav.generator import generate_task
 from modeground.domains.nav.render import TopDownCamera
 from modeground.frames import frames_digest
 from modeground.grounding.fit import Grounding, fit_grounding, load_segmenter
-from modeground.grounding.train import Trainer
+from modeground.grounding.train import Trainer, _FrameTable
 from modeground.grounding.vision import ImageClassifierConfig, ImageModeClassifier, spatial_softmax
 
 
@@ -123,19 +123,6 @@ def _linear_fit_residual(keypoints: torch.Tensor, states: np.ndarray) -> float:
     return float(residual.var(0).sum() / states.var(0).sum())
 
 
-class _ImagesInMemory:
-    """Images as ``pretrain_keypoints`` reads a frame table: ``table[rows] -> (images, proprio)``."""
-
-    def __init__(self, images: torch.Tensor):
-        self.images = images
-
-    def __len__(self) -> int:
-        return len(self.images)
-
-    def __getitem__(self, rows: torch.Tensor):
-        return self.images[rows], None
-
-
 def test_keypoint_pretraining_makes_the_keypoints_follow_the_end_effector():
     from modeground.grounding.keypoints import KeypointPretraining, pretrain_keypoints
 
@@ -144,10 +131,11 @@ def test_keypoint_pretraining_makes_the_keypoints_follow_the_end_effector():
     (x0, x1), (y0, y1) = task.bounds
     rng = np.random.default_rng(0)
     states = np.stack([rng.uniform(x0, x1, 1500), rng.uniform(y0, y1, 1500)], axis=1).astype(np.float32)
-    images = torch.from_numpy(camera.render(states))
+    rendered = camera.render(states)
+    images = torch.from_numpy(rendered)
     model = ImageModeClassifier(ImageClassifierConfig(camera.shape, num_modes=3), seed=0)
-    model.set_normalization(images.numpy())
-    table = _ImagesInMemory(images)
+    model.set_normalization(rendered)
+    table = _FrameTable(lambda rows: rendered[rows], camera.proprio(states), torch.device("cpu"))
     before = _linear_fit_residual(model.features(images), states)
     losses = pretrain_keypoints(model, table, KeypointPretraining(updates=150), seed=0)
     after = _linear_fit_residual(model.features(images), states)
@@ -202,3 +190,21 @@ def test_the_initial_mode_prior_sees_images_of_the_whole_box_where_the_camera_re
         training_images[name] = np.mean([image.tobytes() in seen for image in prior.numpy()])
     assert training_images["recorded"] == 1.0
     assert training_images["any"] < 0.1
+
+
+def test_a_frozen_encoder_gives_the_perturbations_onsets_the_keypoints_of_their_own_images():
+    from modeground.grounding.train import Encoded
+
+    task = generate_task(3, 0)
+    data, _ = augment(task, scripted_demos(task, 3, seed=0), 10, 10, seed=0)
+    onsets = np.arange(1, len(data.states)) % 20 + 1  # every replay but the first perturbed from step 1-20
+    data = replace(data, perturbations=("",) + ("detour",) * (len(data.states) - 1),
+                   perturbed_steps=np.r_[[[0, 0]], np.c_[onsets, onsets + 3]])
+    config = replace(nav_train_config(), epochs=1, race_epochs=1, hypotheses=2, batch_size=20, min_updates=0,
+                     image_encoder="keypoints", keypoint_updates=5)
+    trainer = Trainer(data, task.spec().feasibility_matrix(), config, camera=TopDownCamera(task, size=32))
+    images, _ = trainer.data.onsets.inputs
+    model = trainer.run()
+    assert isinstance(trainer.data.onsets.inputs, Encoded)
+    with torch.no_grad():
+        assert torch.allclose(trainer.data.onsets.inputs.keypoints, model.features(images), atol=1e-5)

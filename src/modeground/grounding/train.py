@@ -198,14 +198,11 @@ class _Batchable:
     def __len__(self) -> int:
         return len(self.where)
 
-    @torch.no_grad()
     def encode(self, model: ImageModeClassifier) -> None:
-        """Replaces the images, the distinct ones' and the onsets', by ``model``'s keypoints of them."""
+        """Replaces the images, the distinct ones' and the onsets' (rows of them), by ``model``'s keypoints of them."""
         self.distinct = _EncodedTable.of(model, self.distinct)
         if self.onsets is not None:
-            images, proprio = self.onsets.inputs
-            keypoints = torch.cat([model.features(part) for part in images.split(IMAGE_CHUNK)])
-            self.onsets = replace(self.onsets, inputs=Encoded(keypoints, proprio))
+            self.onsets = replace(self.onsets, inputs=self.distinct[self.onsets.rows])
 
     def log_beliefs(self, model: ModeClassifier, index=slice(None)) -> torch.Tensor:
         """``(H, B, T, K)`` log-softmax beliefs for the trajectories ``index``, each
@@ -328,6 +325,7 @@ class _Onsets:
     """The input where each recorded perturbation began, with its replay's label and kind."""
 
     inputs: torch.Tensor | tuple  # (M, D) float32 states, or (M, H, W, C) uint8 images and (M, P) proprioception
+    rows: torch.Tensor  # (M,) int64 the inputs' rows of the distinct inputs (``inputs == table[rows]``)
     success: torch.Tensor  # (M,) float32
     kinds: torch.Tensor    # (M, G) one-hot
     names: tuple[str, ...]  # (G,) the kinds
@@ -340,8 +338,8 @@ class _Onsets:
             return None
         names = tuple(sorted({data.perturbations[i] for i in rows}))
         kinds = np.eye(len(names), dtype=np.float32)[[names.index(data.perturbations[i]) for i in rows]]
-        inputs = table[torch.from_numpy(where[rows, data.perturbed_steps[rows, 0]]).to(device)]
-        return cls(inputs, torch.from_numpy(data.success[rows].astype(np.float32)).to(device),
+        onset_rows = torch.from_numpy(where[rows, data.perturbed_steps[rows, 0]]).to(device)
+        return cls(table[onset_rows], onset_rows, torch.from_numpy(data.success[rows].astype(np.float32)).to(device),
                    torch.from_numpy(kinds).to(device), names)
 
     def beliefs(self, model: ModeClassifier) -> torch.Tensor:
