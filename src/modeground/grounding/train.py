@@ -93,6 +93,8 @@ class TrainConfig:
     # pretrained as a keypoint autoencoder for keypoint_updates steps, then frozen (grounding.keypoints)
     image_encoder: Literal["end-to-end", "keypoints"] = "end-to-end"
     keypoint_updates: int = KeypointPretraining.updates
+    # a frozen encoder's keypoints (its last convolution's width); see Trainer._image_classifier
+    frozen_keypoints: int = ImageClassifierConfig.channels[-1]
     restarts: int = 1  # independent races trained to the end; see train_classifier
     committee: bool = False  # every hypothesis trained to the end and kept (no race): see grounding.uncertainty
     checkpoint_every: int = 25
@@ -107,6 +109,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.race_by not in ("labels", "loss"):
             raise ValueError(f"race_by must be 'labels' or 'loss', not {self.race_by!r}")
+        if self.frozen_keypoints < 1:
+            raise ValueError(f"frozen_keypoints must be at least 1, not {self.frozen_keypoints}")
         if self.restarts < 1:
             raise ValueError(f"restarts must be at least 1, not {self.restarts}")
         if self.image_encoder not in IMAGE_ENCODERS:
@@ -423,9 +427,7 @@ class Trainer:
         self.frozen_encoder = self.images and config.image_encoder == "keypoints"
         self.eval_chunk = IMAGE_EVAL_CHUNK if self.images and not self.frozen_encoder else EVAL_CHUNK
         if self.images:
-            self.model = ImageModeClassifier(ImageClassifierConfig(
-                camera.shape, feasibility.shape[0], config.hidden, config.hypotheses, views=camera.views,
-                proprio=camera.proprio_width), seed=config.seed).to(self.device)
+            self.model = self._image_classifier(camera, feasibility.shape[0])
         else:
             self.model = ModeClassifier(ClassifierConfig(
                 input_dim=data.states.shape[2], num_modes=feasibility.shape[0], hidden=config.hidden,
@@ -451,6 +453,22 @@ class Trainer:
     def seconds(self) -> float:
         """Seconds spent on the work so far, set-up included, across resumed sessions."""
         return self.seconds_before + time.perf_counter() - self.started
+
+    def _image_classifier(self, camera: Camera, modes: int) -> ImageModeClassifier:
+        """The CNN, its last convolution ``frozen_keypoints`` wide where the encoder is frozen.
+        Why fewer keypoints there: the heads see every keypoint, and a frozen encoder's all
+        follow the one end effector, so its 8 gave the heads 8 copies of one position, and
+        the heads' training broke down on copies as such: on 5-mode development seed 12's
+        replays, the marker's exact position copied 8 times gave an mIoU of 0.055 and given
+        once 0.939 (the state classifier: 0.944); 8 keypoints gave 0.830, 2 gave 0.927
+        (docs/pixels.md)."""
+        config = self.config
+        channels = ImageClassifierConfig.channels
+        if self.frozen_encoder:
+            channels = (*channels[:-1], config.frozen_keypoints)
+        return ImageModeClassifier(ImageClassifierConfig(
+            camera.shape, modes, config.hidden, config.hypotheses, channels=channels, views=camera.views,
+            proprio=camera.proprio_width), seed=config.seed).to(self.device)
 
     def _parameters(self) -> list[torch.nn.Parameter]:
         """What the GLiDE losses train: the classifier (less a frozen encoder) and psi."""
