@@ -158,7 +158,8 @@ def test_a_frozen_keypoint_encoder_is_pretrained_once_and_left_alone_by_the_glid
         assert [e for e in trainer.history if "keypoint_reconstruction" in e][0]["epoch"] == 0
     one, three = models[1], models[3]
     assert config.frozen_keypoints == 2 and one.config.channels[-1] == 2 and one.keypoint_mean.shape == (4,)
-    end_to_end = Trainer(data, task.spec().feasibility_matrix(), replace(config, image_encoder="end-to-end"), camera=camera)
+    end_to_end = Trainer(data, task.spec().feasibility_matrix(), replace(config, image_encoder="end-to-end"),
+                         camera=camera)
     assert end_to_end.model.config.channels == (8, 8)
     assert all(torch.equal(a, b) for a, b in zip(one.encoder.parameters(), three.encoder.parameters()))
     assert not all(torch.equal(a, b) for a, b in zip(initial.encoder.parameters(), one.encoder.parameters()))

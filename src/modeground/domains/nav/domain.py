@@ -46,8 +46,9 @@ def nav_train_config() -> TrainConfig:
     it is trained end to end; by default its encoder is a frozen keypoint autoencoder
     (``image_encoder``, :mod:`~modeground.grounding.keypoints`): on the 5-mode development
     seed 10's 2000 replays, mIoU 0.811 against 0.584 end to end, in a third of the time;
-    with 2 keypoints instead of 8 (``frozen_keypoints``, :meth:`~modeground.grounding.train.Trainer._image_classifier`)
-    5-mode development seeds 12, 13 and 15 rose from 0.830, 0.190 and 0.723 to 0.927, 0.825 and 0.814 (docs/pixels.md)."""
+    with 2 keypoints instead of 8 (``frozen_keypoints``, see
+    :meth:`~modeground.grounding.train.Trainer._image_classifier`) the 5-mode development
+    seeds 12, 13 and 15 rose from 0.830, 0.190 and 0.723 to 0.927, 0.825 and 0.814 (docs/pixels.md)."""
     return with_failure_loss(TrainConfig(epochs=60, race_epochs=10, anneal_epochs=20, warmup_epochs=5,
                                          min_updates=2400, image_race_epochs=30, image_encoder="keypoints",
                                          frozen_keypoints=2), "log")
