@@ -460,8 +460,9 @@ class Trainer:
         follow the one end effector, so its 8 gave the heads 8 copies of one position, and
         the heads' training broke down on copies as such: on 5-mode development seed 12's
         replays, the marker's exact position copied 8 times gave an mIoU of 0.055 and given
-        once 0.939 (the state classifier: 0.944); 8 keypoints gave 0.830, 2 gave 0.927
-        (docs/pixels.md)."""
+        once 0.939 (the state classifier: 0.944); 8 keypoints gave 0.830, 2 gave 0.927. On the
+        5-mode record seeds 2 keypoints removed 8's collapse but lowered the median mIoU
+        (0.712 against 0.804; docs/pixels.md)."""
         config = self.config
         channels = ImageClassifierConfig.channels
         if self.frozen_encoder:
