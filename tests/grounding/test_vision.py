@@ -148,7 +148,7 @@ def test_a_frozen_keypoint_encoder_is_pretrained_once_and_left_alone_by_the_glid
     data, _ = augment(task, scripted_demos(task, 3, seed=0), 10, 10, seed=0)
     camera = TopDownCamera(task, size=32)
     config = replace(nav_train_config(), epochs=1, race_epochs=1, hypotheses=2, batch_size=20, min_updates=0,
-                     image_encoder="keypoints", keypoint_updates=20, checkpoint_every=1)
+                     image_encoder="keypoints", keypoint_updates=20, checkpoint_every=1, frozen_keypoints=2)
     initial = Trainer(data, task.spec().feasibility_matrix(), config, camera=camera).model
     models = {}
     for epochs in (1, 3):
@@ -157,7 +157,7 @@ def test_a_frozen_keypoint_encoder_is_pretrained_once_and_left_alone_by_the_glid
         models[epochs] = trainer.run()
         assert [e for e in trainer.history if "keypoint_reconstruction" in e][0]["epoch"] == 0
     one, three = models[1], models[3]
-    assert config.frozen_keypoints == 2 and one.config.channels[-1] == 2 and one.keypoint_mean.shape == (4,)
+    assert one.config.channels[-1] == 2 and one.keypoint_mean.shape == (4,)
     end_to_end = Trainer(data, task.spec().feasibility_matrix(), replace(config, image_encoder="end-to-end"),
                          camera=camera)
     assert end_to_end.model.config.channels == (8, 8)

@@ -456,13 +456,11 @@ class Trainer:
 
     def _image_classifier(self, camera: Camera, modes: int) -> ImageModeClassifier:
         """The CNN, its last convolution ``frozen_keypoints`` wide where the encoder is frozen.
-        Why fewer keypoints there: the heads see every keypoint, and a frozen encoder's all
-        follow the one end effector, so its 8 gave the heads 8 copies of one position, and
-        the heads' training broke down on copies as such: on 5-mode development seed 12's
-        replays, the marker's exact position copied 8 times gave an mIoU of 0.055 and given
-        once 0.939 (the state classifier: 0.944); 8 keypoints gave 0.830, 2 gave 0.927. On the
-        5-mode record seeds 2 keypoints removed 8's collapse but lowered the median mIoU
-        (0.712 against 0.804; docs/pixels.md)."""
+        Why it is a setting: a frozen encoder's keypoints all follow the one end effector, and
+        the heads' training breaks down on copies of one position (on 5-mode development seed
+        12's replays the marker's exact position copied 8 times gave an mIoU of 0.055, given
+        once 0.939). Fewer keypoints won on development seeds and lost on the record seeds, so
+        the default stays 8 (docs/pixels.md, "Two keypoints")."""
         config = self.config
         channels = ImageClassifierConfig.channels
         if self.frozen_encoder:

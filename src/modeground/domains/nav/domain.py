@@ -45,13 +45,13 @@ def nav_train_config() -> TrainConfig:
     (``image_race_epochs``, :func:`~modeground.grounding.fit.training_with_camera`) where
     it is trained end to end; by default its encoder is a frozen keypoint autoencoder
     (``image_encoder``, :mod:`~modeground.grounding.keypoints`): on the 5-mode development
-    seed 10's 2000 replays, mIoU 0.811 against 0.584 end to end, in a third of the time;
-    with 2 keypoints instead of 8 (``frozen_keypoints``, see
-    :meth:`~modeground.grounding.train.Trainer._image_classifier`) the 5-mode development
-    seeds 12, 13 and 15 rose from 0.830, 0.190 and 0.723 to 0.927, 0.825 and 0.814 (docs/pixels.md)."""
+    seed 10's 2000 replays, mIoU 0.811 against 0.584 end to end, in a third of the time.
+    It keeps 8 keypoints: 2 (``frozen_keypoints``) raised the 5-mode development seeds 12,
+    13 and 15 from 0.830, 0.190 and 0.723 to 0.927, 0.825 and 0.814, but lowered the record
+    seeds' median mIoU from 0.804 to 0.712 on 5 modes, and 4-mode seeds 0-2 from 0.891,
+    0.905 and 0.891 to 0.733, 0.725 and 0.817 (docs/pixels.md)."""
     return with_failure_loss(TrainConfig(epochs=60, race_epochs=10, anneal_epochs=20, warmup_epochs=5,
-                                         min_updates=2400, image_race_epochs=30, image_encoder="keypoints",
-                                         frozen_keypoints=2), "log")
+                                         min_updates=2400, image_race_epochs=30, image_encoder="keypoints"), "log")
 
 
 OBSERVATIONS = ("state", "image")
