@@ -9,7 +9,7 @@ from modeground.domains.nav.generator import generate_task
 from modeground.domains.nav.render import TopDownCamera
 from modeground.frames import frames_digest
 from modeground.grounding.fit import Grounding, fit_grounding, load_segmenter
-from modeground.grounding.train import Trainer, _FrameTable
+from modeground.grounding.train import Encoded, Trainer, _FrameTable
 from modeground.grounding.vision import ImageClassifierConfig, ImageModeClassifier, spatial_softmax
 
 
@@ -198,8 +198,6 @@ def test_the_initial_mode_prior_sees_images_of_the_whole_box_where_the_camera_re
 
 
 def test_a_frozen_encoder_gives_the_perturbations_onsets_the_keypoints_of_their_own_images():
-    from modeground.grounding.train import Encoded
-
     task = generate_task(3, 0)
     data, _ = augment(task, scripted_demos(task, 3, seed=0), 10, 10, seed=0)
     onsets = np.arange(1, len(data.states)) % 20 + 1  # every replay but the first perturbed from step 1-20
