@@ -188,13 +188,15 @@ def image_step(args) -> None:
     from modeground.grounding.train import Trainer
     from modeground.spec import TaskSpec
 
-    settings = json.loads((args.run / "config.json").read_text())["domain_settings"]
+    saved = json.loads((args.run / "config.json").read_text())
+    settings, encoder = saved["domain_settings"], saved["train"]["image_encoder"]
     domain = RobosuiteDomain(RobosuiteSettings(task=settings["task"], observations=settings["observations"]))
     data = domain.trajectories(domain.load_records(args.run / "demos.hdf5") +
                                domain.load_records(args.run / "replays.hdf5"))
     spec = TaskSpec.load(args.run / "spec.json")
     camera = domain.camera()
-    config = training_with_camera(domain.run_config(settings["task"], observations=settings["observations"]).train,
+    config = training_with_camera(domain.run_config(settings["task"], observations=settings["observations"],
+                                                    image_encoder=encoder).train,
                                   spec, camera)
     trainer = Trainer(data, spec.feasibility_matrix(), config, camera=camera, frames=args.run / "model" / "frames.h5")
     peak = lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # noqa: E731

@@ -9,7 +9,7 @@ from modeground.domains.nav.generator import generate_task
 from modeground.domains.nav.render import TopDownCamera
 from modeground.frames import frames_digest
 from modeground.grounding.fit import Grounding, fit_grounding, load_segmenter
-from modeground.grounding.train import Encoded, Trainer, _FrameTable
+from modeground.grounding.train import Encoded, Trainer, _FrameTable, train_classifier
 from modeground.grounding.vision import ImageClassifierConfig, ImageModeClassifier, spatial_softmax
 
 
@@ -175,6 +175,24 @@ def test_a_frozen_keypoint_encoder_is_pretrained_once_and_left_alone_by_the_glid
     loaded, _ = load_segmenter(tmp_path / "m")
     assert loaded.config.channels == (8, 2)
     assert np.array_equal(loaded.predict(images), three.predict(images))
+
+
+def test_restarts_share_the_keypoint_encoder_that_restart_0_pretrained(tmp_path):
+    task = generate_task(3, 0)
+    data, _ = augment(task, scripted_demos(task, 3, seed=0), 10, 10, seed=0)
+    camera = TopDownCamera(task, size=32)
+    config = replace(nav_train_config(), epochs=2, race_epochs=1, hypotheses=2, batch_size=20, min_updates=0,
+                     image_encoder="keypoints", keypoint_updates=20, restarts=2)
+    train_classifier(data, task.spec().feasibility_matrix(), config, tmp_path, camera=camera)
+    restarts = [Trainer(data, task.spec().feasibility_matrix(), replace(config, seed=r, restarts=1),
+                        tmp_path / f"restart_{r}", camera=camera) for r in (0, 1)]
+    first, second = (trainer.run(resume=True) for trainer in restarts)  # finished: read back
+    assert [e for e in restarts[0].history if "keypoint_reconstruction" in e]
+    assert {"epoch": 0, "keypoint_encoder": "given"} in restarts[1].history
+    assert not any("keypoint_reconstruction" in e for e in restarts[1].history)
+    assert all(torch.equal(a, b) for a, b in zip(first.encoder.parameters(), second.encoder.parameters()))
+    assert torch.equal(first.keypoint_scale, second.keypoint_scale)
+    assert not torch.equal(first.weights[0], second.weights[0])
 
 
 class _RecordedScenesCamera(TopDownCamera):

@@ -403,13 +403,16 @@ class Trainer:
 
     def __init__(self, data: TrajectorySet, feasibility: np.ndarray, config: TrainConfig,
                  workdir: str | Path | None = None, device: torch.device | None = None, camera: Camera | None = None,
-                 frames: Path | None = None, controls: TrajectorySet | None = None):
+                 frames: Path | None = None, controls: TrajectorySet | None = None,
+                 encoder: dict[str, torch.Tensor] | None = None):
         """With a ``camera`` the classifier is a CNN on its images of the states
         (:mod:`~modeground.grounding.vision`), kept in ``frames`` (default
         ``workdir/frames.h5``); the
         dynamics loss, where weighted, still models the states (``config.dynamics_features``
         of them). ``controls``: the same trajectories' ``config.dynamics_controls`` features
-        (:func:`control_features`), whose changes psi reads."""
+        (:func:`control_features`), whose changes psi reads. ``encoder``: a keypoint
+        encoder pretrained on these images (its state dict), frozen as it is instead of
+        pretraining one."""
         self.started = time.perf_counter()
         self.seconds_before = 0.0  # spent in earlier sessions, up to the checkpoint resumed from
         self.config = config
@@ -425,6 +428,7 @@ class Trainer:
         self.feasibility = torch.as_tensor(feasibility, dtype=torch.float32, device=self.device)
         self.images = camera is not None
         self.frozen_encoder = self.images and config.image_encoder == "keypoints"
+        self.pretrained_encoder = encoder
         self.eval_chunk = IMAGE_EVAL_CHUNK if self.images and not self.frozen_encoder else EVAL_CHUNK
         if self.images:
             self.model = self._image_classifier(camera, feasibility.shape[0])
@@ -543,9 +547,12 @@ class Trainer:
 
     def _freeze_encoder(self, pretrain: bool) -> None:
         """Pretrains the encoder as a keypoint autoencoder on the distinct training images
-        (unless resumed: the saved encoder is the pretrained one), then trains on its
-        keypoints of them, standardised (:mod:`~modeground.grounding.keypoints`)."""
-        if pretrain:
+        (unless resumed: the saved encoder is the pretrained one; or given one), then trains
+        on its keypoints of them, standardised (:mod:`~modeground.grounding.keypoints`)."""
+        if pretrain and self.pretrained_encoder is not None:
+            self.model.encoder.load_state_dict(self.pretrained_encoder)
+            self.history.append({"epoch": 0, "keypoint_encoder": "given"})
+        elif pretrain:
             losses = pretrain_keypoints(self.model, self.data.distinct,
                                         KeypointPretraining(updates=self.config.keypoint_updates), self.config.seed)
             self.history.append({"epoch": 0, "keypoint_reconstruction": losses})
@@ -723,7 +730,10 @@ def train_classifier(data: TrajectorySet, feasibility: np.ndarray, config: Train
     training loss is kept. Why: at the race a hypothesis that merged two modes can lead
     every other of its seed (Square, history/manipulation-measurements.md), though the
     right grounding ends lower; another seed's race finds it. ``progress`` counts epochs
-    over all restarts. Resumed, a one-restart state in ``workdir`` serves as restart 0,
+    over all restarts. A frozen keypoint encoder is pretrained once, by restart 0, and
+    shared: the restarts differ in their heads. Why: pretraining is most of a frozen
+    encoder's training time (minutes on robosuite's images), and the heads' training is
+    where runs on the same keypoints part (docs/pixels.md). Resumed, a one-restart state in ``workdir`` serves as restart 0,
     and restart 0's state as the one-restart training (:func:`_reuse_state`). ``camera``:
     train on its images of the states instead (see :class:`Trainer`), rendered once into
     ``workdir/frames.h5`` for every restart. The schedule is
@@ -745,7 +755,9 @@ def train_classifier(data: TrajectorySet, feasibility: np.ndarray, config: Train
         if resume and directory and r == 0:
             _reuse_state(Path(workdir), directory, restart)
         frames = Path(workdir) / "frames.h5" if workdir else None
-        runs.append(_train_once(data, feasibility, restart, directory, resume, tick, camera, frames, controls))
+        frozen = camera is not None and restart.image_encoder == "keypoints"
+        shared = runs[0][0].encoder.state_dict() if runs and frozen else None
+        runs.append(_train_once(data, feasibility, restart, directory, resume, tick, camera, frames, controls, shared))
     losses = [summary["final_losses"]["total"] for _, summary in runs]
     kept = int(np.argmin(losses))
     model, summary = runs[kept]
@@ -776,8 +788,9 @@ def _reuse_state(source: Path, target: Path, config: TrainConfig) -> None:
 def _train_once(data: TrajectorySet, feasibility: np.ndarray, config: TrainConfig, workdir: str | Path | None,
                 resume: bool, progress: Callable[[int, dict], None] | None,
                 camera: Camera | None = None, frames: Path | None = None, controls: TrajectorySet | None = None,
-                ) -> tuple[ModeClassifier | ImageModeClassifier, dict]:
-    trainer = Trainer(data, feasibility, config, workdir, camera=camera, frames=frames, controls=controls)
+                encoder: dict[str, torch.Tensor] | None = None) -> tuple[ModeClassifier | ImageModeClassifier, dict]:
+    trainer = Trainer(data, feasibility, config, workdir, camera=camera, frames=frames, controls=controls,
+                      encoder=encoder)
     model = trainer.run(resume=resume, progress=progress)
     seconds = trainer.seconds  # as saved with the last state: the losses below are a report
     final = {k: float(v[0]) for k, v in trainer.full_losses().items()}

@@ -133,6 +133,20 @@ def test_push_releases_and_their_outcome_weight_are_on_by_default_for_square_alo
     assert RobosuiteDomain.run_config("lift").ablations == ABLATIONS
 
 
+def test_image_runs_freeze_a_keypoint_encoder_on_the_state_schedule_unless_trained_end_to_end():
+    state = RobosuiteDomain.run_config("lift").train
+    for observations in ("image", "mask"):
+        keypoints = RobosuiteDomain.run_config("lift", observations=observations).train
+        assert keypoints.image_encoder == "keypoints"
+        assert (keypoints.epochs, keypoints.race_epochs, keypoints.restarts) == (state.epochs, state.race_epochs, 2)
+        end_to_end = RobosuiteDomain.run_config("lift", observations=observations, image_encoder="end-to-end").train
+        assert (end_to_end.epochs, end_to_end.race_epochs, end_to_end.anneal_epochs, end_to_end.restarts) == \
+            (100, 15, 15, 1)
+    assert RobosuiteDomain.run_config("lift", image_encoder="end-to-end").train == state  # states have no encoder
+    with pytest.raises(InputError, match="--image-encoder"):
+        RobosuiteDomain.run_config("lift", observations="image", image_encoder="pixels")
+
+
 def test_a_folder_made_with_other_replay_or_probe_settings_is_refused(tmp_path):
     domain, config = RobosuiteDomain(RobosuiteSettings()), RobosuiteDomain.run_config("lift")
     spec, _ = plan(domain, config)

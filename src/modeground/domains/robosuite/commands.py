@@ -107,7 +107,7 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
             raise InputError("give either '--budget' or '--replays'/'--probe-rounds'")
         policy = PolicySettings.for_task(task, conditioning, chunk, episodes=episodes, seeds=policy_seeds,
                                          demos=policy_demos, attractors=attractors, replan=replan)
-        config = RobosuiteDomain.run_config(task, seed, push_releases, observations)
+        config = RobosuiteDomain.run_config(task, seed, push_releases, observations, image_encoder)
         domain = RobosuiteDomain(RobosuiteSettings.for_task(
             task, push_releases, policies=policies, policy=policy, observations=observations, image_size=image_size,
             render_workers=workers or config.workers))

@@ -126,17 +126,22 @@ class RobosuiteDomain(Domain):
 
     @staticmethod
     def run_config(task: str, seed: int = 0, push_releases: int | None = None,
-                   observations: str = "state") -> RunConfig:
+                   observations: str = "state", image_encoder: str | None = None) -> RunConfig:
         """``run robosuite``'s defaults for ``task``: 10 demonstrations, 200 replays in 2
         workers, every ablation, and the training that goes with the task's push releases.
         On images or masks the ablations are k-means alone, beside the state classifier
-        on the same replays (each CNN ablation would cost a CNN's training), and the CNN
-        trains half the epochs (race and annealing halved too) in one restart: the state
-        schedule, 2 x 200 epochs, would take 55 minutes on Lift's 13,600 distinct images
-        (2 cores: 8 s an epoch; chosen for the time, before any accuracy was measured)."""
+        on the same replays (each CNN ablation would cost a CNN's training), and the
+        encoder is ``image_encoder``: ``keypoints`` (the default) pretrains and freezes it,
+        and the heads train on the state schedule (2 x 200 epochs; Lift development seed
+        0: mode accuracy 0.923, against 0.820 at the schedule below, docs/pixels.md);
+        ``end-to-end`` (the paper's CNN) trains half the epochs (race and annealing halved
+        too) in one restart, since on the state schedule it would take 55 minutes on Lift's
+        13,600 distinct images (2 cores: 8 s an epoch; chosen for the time)."""
         push = get_task(task).push_releases if push_releases is None else push_releases
         train = replace(manipulation_train_config(push), seed=seed)
         if observations != "state":
+            train = replace(train, image_encoder=image_encoder or "keypoints")
+        if observations != "state" and train.image_encoder == "end-to-end":
             train = replace(train, epochs=100, race_epochs=15, anneal_epochs=15, restarts=1)
         return RunConfig(seed=seed, demos=10, replays=replace(RunConfig().replays, count=200), workers=2,
                          train=train, ablations=ABLATIONS if observations == "state" else ("kmeans",))
