@@ -733,8 +733,9 @@ def train_classifier(data: TrajectorySet, feasibility: np.ndarray, config: Train
     over all restarts. A frozen keypoint encoder is pretrained once, by restart 0, and
     shared: the restarts differ in their heads. Why: pretraining is most of a frozen
     encoder's training time (minutes on robosuite's images), and the heads' training is
-    where runs on the same keypoints part (docs/pixels.md). Resumed, a one-restart state in ``workdir`` serves as restart 0,
-    and restart 0's state as the one-restart training (:func:`_reuse_state`). ``camera``:
+    where runs on the same keypoints part (docs/pixels.md). Resumed, a one-restart state
+    in ``workdir`` serves as restart 0, and restart 0's state as the one-restart training
+    (:func:`_reuse_state`). ``camera``:
     train on its images of the states instead (see :class:`Trainer`), rendered once into
     ``workdir/frames.h5`` for every restart. The schedule is
     ``config.for_trajectories(len(data))``'s; ``progress`` counts in ``config``'s epochs
