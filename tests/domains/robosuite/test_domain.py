@@ -268,7 +268,8 @@ def test_run_robosuite_from_masks_renders_each_image_once_and_resumes(tmp_path):
 
     out = tmp_path / "run"
     args = ["run", "robosuite", "--task", "lift", "--demos", "2", "--replays", "4", "--workers", "1", "--epochs", "2",
-            "--hypotheses", "2", "--observations", "mask", "--image-size", "32", "--out", str(out)]
+            "--hypotheses", "2", "--observations", "mask", "--image-size", "32", "--keypoint-updates", "20",
+            "--out", str(out)]
     first = CliRunner().invoke(app, args)
     assert first.exit_code == 0, first.output
     results = json.loads((out / "results.json").read_text())
