@@ -133,7 +133,8 @@ class RobosuiteDomain(Domain):
         on the same replays (each CNN ablation would cost a CNN's training), and the
         encoder is ``image_encoder``: ``keypoints`` (the default) pretrains and freezes it,
         and the heads train on the state schedule (2 x 200 epochs; Lift development seed
-        0: mode accuracy 0.923, against 0.820 at the schedule below, docs/pixels.md);
+        0: mode accuracy 0.923, against 0.820 at the schedule below and 0.472 end to end;
+        on the record seeds images were no better, Can 0's mask was: docs/pixels.md);
         ``end-to-end`` (the paper's CNN) trains half the epochs (race and annealing halved
         too) in one restart, since on the state schedule it would take 55 minutes on Lift's
         13,600 distinct images (2 cores: 8 s an epoch; chosen for the time)."""
