@@ -749,6 +749,7 @@ def train_classifier(data: TrajectorySet, feasibility: np.ndarray, config: Train
             _reuse_state(Path(workdir) / "restart_0", Path(workdir), config)
         return _train_once(data, feasibility, config, workdir, resume, progress, camera, controls=controls)
     runs = []
+    frozen = camera is not None and config.image_encoder == "keypoints"
     for r in range(config.restarts):
         tick = (lambda epoch, stats, done=r * config.epochs: progress(done + epoch, stats)) if progress else None
         restart = replace(config, seed=config.seed + r, restarts=1)
@@ -756,7 +757,6 @@ def train_classifier(data: TrajectorySet, feasibility: np.ndarray, config: Train
         if resume and directory and r == 0:
             _reuse_state(Path(workdir), directory, restart)
         frames = Path(workdir) / "frames.h5" if workdir else None
-        frozen = camera is not None and restart.image_encoder == "keypoints"
         shared = runs[0][0].encoder.state_dict() if runs and frozen else None
         runs.append(_train_once(data, feasibility, restart, directory, resume, tick, camera, frames, controls, shared))
     losses = [summary["final_losses"]["total"] for _, summary in runs]

@@ -142,8 +142,8 @@ class RobosuiteDomain(Domain):
         train = replace(manipulation_train_config(push), seed=seed)
         if observations != "state":
             train = replace(train, image_encoder=image_encoder or "keypoints")
-        if observations != "state" and train.image_encoder == "end-to-end":
-            train = replace(train, epochs=100, race_epochs=15, anneal_epochs=15, restarts=1)
+            if train.image_encoder == "end-to-end":
+                train = replace(train, epochs=100, race_epochs=15, anneal_epochs=15, restarts=1)
         return RunConfig(seed=seed, demos=10, replays=replace(RunConfig().replays, count=200), workers=2,
                          train=train, ablations=ABLATIONS if observations == "state" else ("kmeans",))
 
