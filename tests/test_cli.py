@@ -162,10 +162,14 @@ def test_run_nav_on_images_aims_its_rounds_by_a_state_classifier_when_asked(tmp_
     out = tmp_path / "run"
     result = run("run", "nav", "--modes", 3, "--seed", 0, "--observations", "image", "--image-size", 32,
                  "--budget", 60, "--sampling", "boundary", "--sampling-rounds", 1, "--aim-on", "states",
-                 "--epochs", 2, "--hypotheses", 2, "--ablations", "none", "--image-encoder", "end-to-end", "--out", out)
+                 "--epochs", 2, "--hypotheses", 2, "--ablations", "none", "--image-encoder", "end-to-end",
+                 "--image-restarts", 2, "--out", out)
     assert result.exit_code == 0, result.output
     assert json.loads((out / "probes" / "model_1" / "model.json").read_text())["kind"] == "mlp"
+    assert "restarts" not in json.loads((out / "probes" / "model_1" / "train.json").read_text())["summary"]
     assert json.loads((out / "model" / "model.json").read_text())["kind"] == "cnn"
+    cnn = json.loads((out / "model" / "train.json").read_text())
+    assert [r["seed"] for r in cnn["summary"]["restarts"]] == [0, 1] and cnn["config"]["restarts"] == 2
     assert json.loads((out / "config.json").read_text())["probes"]["aim_on"] == "states"
     assert json.loads((out / "results.json").read_text())["oracle_calls"] >= 60
     assert json.loads((out / "model" / "train.json").read_text())["config"]["image_encoder"] == "end-to-end"

@@ -76,7 +76,8 @@ SPEC_HELP = "a task spec file to use instead of asking the LLM"
 def train_config(seed: int, epochs: Optional[int], hypotheses: Optional[int], base=None,
                   failure_loss: Optional[str] = None, restarts: Optional[int] = None,
                   initial_mode_prior: Optional[float] = None, outcome_weight: Optional[float] = None,
-                  image_encoder: Optional[str] = None, keypoint_updates: Optional[int] = None):
+                  image_encoder: Optional[str] = None, keypoint_updates: Optional[int] = None,
+                  image_restarts: Optional[int] = None):
     """``base`` (default: ``TrainConfig()``, what ``modeground train`` uses) with the command's overrides."""
     from dataclasses import replace
 
@@ -102,6 +103,8 @@ def train_config(seed: int, epochs: Optional[int], hypotheses: Optional[int], ba
         config = replace(config, image_encoder=image_encoder)
     if keypoint_updates is not None:
         config = replace(config, keypoint_updates=keypoint_updates)
+    if image_restarts is not None:
+        config = replace(config, image_restarts=image_restarts)
     return config
 
 
@@ -125,7 +128,7 @@ def finish_run_config(config, domain, seed: int, *, ablations: Optional[str], ep
                        failure_loss=None, backend: str, model, base_url, demos_file, spec, workers=None, demos=None,
                        budget=None, sampling="uniform", sampling_rounds=3, uncertainty="auto", executor="process",
                        address=None, initial_mode_prior=None, outcome_weight=None, aim_on=None,
-                       image_encoder=None, keypoint_updates=None):
+                       image_encoder=None, keypoint_updates=None, image_restarts=None):
     """The domain's defaults (``config``) with the options a user gave; a ``budget`` replaces
     the domain's replay counts and probe rounds (:func:`modeground.config.with_budget`)."""
     from dataclasses import replace
@@ -142,7 +145,8 @@ def finish_run_config(config, domain, seed: int, *, ablations: Optional[str], ep
     if aim_on is not None:
         config = replace(config, probes=replace(config.probes, aim_on=aim_on))
     changes = {"train": train_config(seed, epochs, hypotheses, config.train, failure_loss, restarts,
-                                     initial_mode_prior, outcome_weight, image_encoder, keypoint_updates),
+                                     initial_mode_prior, outcome_weight, image_encoder, keypoint_updates,
+                                     image_restarts),
                "llm": LLMConfig(backend=backend, model=model, base_url=base_url),
                "demos_file": str(demos_file) if demos_file else None, "spec_file": str(spec) if spec else None,
                "executor": executor, "address": address}
@@ -201,6 +205,9 @@ IMAGE_ENCODER_OPTION = typer.Option(None, help="how an image run's CNN encoder l
 KEYPOINT_UPDATES_OPTION = typer.Option(None, min=1, help="Adam steps of the keypoint autoencoder that "
                                        "--image-encoder keypoints pretrains (default 3000: one to two minutes of 64 x 64 "
                                        "images on 2 CPU cores)")
+IMAGE_RESTARTS_OPTION = typer.Option(None, min=1, help="restarts of an image run's CNN alone, the lowest final "
+                                    "training loss kept; with --image-encoder keypoints they share one pretrained "
+                                    "encoder and differ in their heads (default: --restarts)")
 UNCERTAINTY_OPTION = typer.Option("auto", help="what --sampling active aims at: outcome (replays whose success "
                                   "the committee of hypotheses splits on; domains that foresee a replay's states), "
                                   "disagreement (states whose mode it splits on), entropy (of its beliefs); auto: "

@@ -30,7 +30,7 @@ from modeground.domain import Domain, column_names
 from modeground.errors import InputError
 from modeground.execute import Executor, chunks, replay_to_file
 from modeground.grounding.ablations import check_ablation
-from modeground.grounding.fit import Grounding, fit_grounding, load_segmenter, training_with_camera
+from modeground.grounding.fit import Grounding, fit_grounding, load_segmenter, training_epochs, training_with_camera
 from modeground.grounding.refine import fine_tune
 from modeground.grounding.train import TrainConfig, control_features
 from modeground.grounding.uncertainty import Classifier
@@ -367,10 +367,11 @@ def _train_with_probes(state: RunState) -> None:
 
 
 def _train(state: RunState) -> None:
-    config = state.config
+    config, camera = state.config, state.domain.camera()
     state.grounding, summary = fit_grounding(state.spec, state.data, config.train, state.out / "model", resume=True,
-                                             progress=state.tick("GLiDE", config.train.total_epochs),
-                                             camera=state.domain.camera())
+                                             progress=state.tick("GLiDE", training_epochs(config.train, state.spec,
+                                                                                          camera)),
+                                             camera=camera)
     state.results.update(train_seconds=summary["train_seconds"], final_losses=summary.get("final_losses"))
 
 
@@ -506,7 +507,9 @@ def _ablations(state: RunState) -> dict[str, Grounding]:
     for name in names:
         methods[name], summary = fit_grounding(state.spec, state.data, config.train, state.out / "ablations" / name,
                                                ablation=name, resume=True,
-                                               progress=state.tick(name, config.train.total_epochs), camera=camera)
+                                               progress=state.tick(name, training_epochs(config.train, state.spec,
+                                                                                         camera, name)),
+                                               camera=camera)
         state.results.setdefault("ablations", {})[name] = {"train_seconds": summary["train_seconds"]}
     return methods
 

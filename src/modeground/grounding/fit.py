@@ -84,8 +84,7 @@ def fit_grounding(spec: TaskSpec, data: TrajectorySet, config: TrainConfig, out:
     the changes of the spec's features, as it does for a state classifier (k-means and the
     ``states`` ablation read the selected features)."""
     out = Path(out)
-    if ablation in ("kmeans", "states"):
-        camera = None
+    camera = _camera_read(ablation, camera)
     full_names = data.feature_names
     spec, data, config = ablate(ablation, spec, data, config)
     config = training_with_camera(config, spec, camera)
@@ -108,6 +107,16 @@ def fit_grounding(spec: TaskSpec, data: TrajectorySet, config: TrainConfig, out:
     return Grounding(model, spec, data.feature_names, full_names, camera), summary
 
 
+def _camera_read(ablation: str | None, camera: Camera | None) -> Camera | None:
+    """What ``ablation`` observes: k-means and the ``states`` ablation read states alone."""
+    return None if ablation in ("kmeans", "states") else camera
+
+
+def training_epochs(config: TrainConfig, spec: TaskSpec, camera: Camera | None, ablation: str | None = None) -> int:
+    """The epochs :func:`fit_grounding` reports progress over, its restarts together."""
+    return training_with_camera(config, spec, _camera_read(ablation, camera)).total_epochs
+
+
 def training_with_camera(config: TrainConfig, spec: TaskSpec, camera: Camera | None) -> TrainConfig:
     """``config`` as an image classifier under ``spec`` trains: it is given whole states,
     and its dynamics loss models the spec's features of them, as a state classifier's
@@ -118,11 +127,14 @@ def training_with_camera(config: TrainConfig, spec: TaskSpec, camera: Camera | N
     label accuracy 0.5), and the race kept one that never learned on 1 of 4 training seeds
     (5 modes, development seed 10). Record seeds 0 and 3 did not confirm a gain (one
     better, one worse; docs/pixels.md). A frozen keypoint encoder's heads race as a state
-    classifier's do: their inputs are positions from the first update on."""
+    classifier's do: their inputs are positions from the first update on. It trains
+    ``config.image_restarts`` restarts where that is set (consumed: the result's
+    ``restarts``, so that its restart 0 is the same training as a one-restart run's)."""
     if camera is None:
         return config
     later = config.image_race_epochs if config.image_encoder == "end-to-end" else None
-    return replace(config, dynamics_features=tuple(spec.features), race_epochs=later or config.race_epochs)
+    return replace(config, dynamics_features=tuple(spec.features), race_epochs=later or config.race_epochs,
+                   restarts=config.image_restarts or config.restarts, image_restarts=None)
 
 
 def load_segmenter(directory: str | Path) -> tuple[Segmenter, TaskSpec | None]:

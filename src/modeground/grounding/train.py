@@ -96,6 +96,7 @@ class TrainConfig:
     # a frozen encoder's keypoints (its last convolution's width); see Trainer._image_classifier
     frozen_keypoints: int = ImageClassifierConfig.channels[-1]
     restarts: int = 1  # independent races trained to the end; see train_classifier
+    image_restarts: int | None = None  # an image classifier's restarts (None: restarts); see training_with_camera
     committee: bool = False  # every hypothesis trained to the end and kept (no race): see grounding.uncertainty
     checkpoint_every: int = 25
     seed: int = 0
@@ -113,6 +114,8 @@ class TrainConfig:
             raise ValueError(f"frozen_keypoints must be at least 1, not {self.frozen_keypoints}")
         if self.restarts < 1:
             raise ValueError(f"restarts must be at least 1, not {self.restarts}")
+        if self.image_restarts is not None and self.image_restarts < 1:
+            raise ValueError(f"image_restarts must be at least 1, not {self.image_restarts}")
         if self.image_encoder not in IMAGE_ENCODERS:
             raise InputError(f"option '--image-encoder' is {self.image_encoder!r}; expected one of "
                              f"{', '.join(IMAGE_ENCODERS)}")

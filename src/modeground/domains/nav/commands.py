@@ -22,6 +22,7 @@ from modeground.cli_support import (
     FAILURE_LOSS_HELP,
     HYPOTHESES_OPTION,
     IMAGE_ENCODER_OPTION,
+    IMAGE_RESTARTS_OPTION,
     KEYPOINT_UPDATES_OPTION,
     MODEL_OPTION,
     RESTARTS_OPTION,
@@ -190,6 +191,7 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
             image_size: int = typer.Option(NAV_SETTINGS.image_size, help="the camera image's side in pixels"),
             image_encoder: Optional[str] = IMAGE_ENCODER_OPTION,
             keypoint_updates: Optional[int] = KEYPOINT_UPDATES_OPTION,
+            image_restarts: Optional[int] = IMAGE_RESTARTS_OPTION,
             spec: Optional[Path] = SPEC_OPTION,
             backend: str = BACKEND_OPTION,
             model: Optional[str] = MODEL_OPTION,
@@ -223,7 +225,8 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
                                     executor=executor, address=address,
                                     sampling_rounds=sampling_rounds, uncertainty=uncertainty,
                                     initial_mode_prior=initial_mode_prior, aim_on=aim_on,
-                                    image_encoder=image_encoder, keypoint_updates=keypoint_updates)
+                                    image_encoder=image_encoder, keypoint_updates=keypoint_updates,
+                                    image_restarts=image_restarts)
         results = run_with_progress(domain, config, out)
     print_run(results, out, ("mode_overlap", "mode_miou", "label_accuracy", "train_seconds"), "mode_overlap",
                "_overlap")

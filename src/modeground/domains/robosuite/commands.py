@@ -21,6 +21,7 @@ from modeground.cli_support import (
     EXECUTOR_OPTION,
     HYPOTHESES_OPTION,
     IMAGE_ENCODER_OPTION,
+    IMAGE_RESTARTS_OPTION,
     KEYPOINT_UPDATES_OPTION,
     MODEL_OPTION,
     RESTARTS_OPTION,
@@ -86,6 +87,7 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
                   image_size: int = typer.Option(84, help="the camera images' side in pixels"),
                   image_encoder: Optional[str] = IMAGE_ENCODER_OPTION,
                   keypoint_updates: Optional[int] = KEYPOINT_UPDATES_OPTION,
+                  image_restarts: Optional[int] = IMAGE_RESTARTS_OPTION,
                   epochs: Optional[int] = EPOCHS_OPTION, hypotheses: Optional[int] = HYPOTHESES_OPTION,
                   restarts: Optional[int] = RESTARTS_OPTION,
                   budget: Optional[int] = BUDGET_OPTION, sampling: str = SAMPLING_OPTION,
@@ -119,7 +121,7 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
                                     executor=executor, address=address,
                                     budget=budget, sampling=sampling, sampling_rounds=sampling_rounds,
                                     uncertainty=uncertainty, aim_on=aim_on, image_encoder=image_encoder,
-                                    keypoint_updates=keypoint_updates)
+                                    keypoint_updates=keypoint_updates, image_restarts=image_restarts)
         results = run_with_progress(domain, config, out)
     print_run(results, out, ("mode_accuracy", "replay_success_fraction"), "mode_accuracy", "_accuracy")
 
