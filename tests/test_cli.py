@@ -136,6 +136,8 @@ def test_run_nav_on_images_trains_a_cnn_beside_the_state_classifier_and_resumes(
     assert json.loads((out / "model" / "model.json").read_text())["kind"] == "cnn"
     trained = json.loads((out / "model" / "train.json").read_text())
     assert trained["config"]["image_encoder"] == "keypoints" and trained["config"]["keypoint_updates"] == 10
+    assert len(trained["summary"]["restarts"]) == 4  # the CNN's heads, on one encoder; the states ablation once
+    assert "restarts" not in json.loads((out / "ablations" / "states" / "train.json").read_text())["summary"]
     assert json.loads((out / "ablations" / "states" / "model.json").read_text())["kind"] == "mlp"
     assert 0 <= results["mode_miou"] <= 1 and 0 <= results["ablations"]["states"]["mode_miou"] <= 1
     assert results["replays"] == 80 and "probes" not in results

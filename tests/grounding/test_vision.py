@@ -229,3 +229,22 @@ def test_a_frozen_encoder_gives_the_perturbations_onsets_the_keypoints_of_their_
     assert isinstance(trainer.data.onsets.inputs, Encoded)
     with torch.no_grad():
         assert torch.allclose(trainer.data.onsets.inputs.keypoints, model.features(images), atol=1e-5)
+
+
+def test_heads_on_principal_components_read_the_keypoints_whitened_and_keep_them_through_a_checkpoint(tmp_path):
+    config = ImageClassifierConfig((16, 16, 3), 3, hidden=(8,), heads=2, components=2)
+    model = ImageModeClassifier(config, seed=0)
+    assert model.weights[0].shape[1] == 2  # the heads' first layer reads 2 components, not 16 keypoints
+    position = torch.randn(500, 2, generator=torch.Generator().manual_seed(0))
+    copies = position.repeat(1, 8) * torch.linspace(0.5, 2.0, 16) + 0.01 * torch.randn(500, 16)
+    model.set_keypoint_normalization(copies)
+    components = ((copies - model.keypoint_mean) / model.keypoint_scale) @ model.keypoint_basis
+    assert torch.allclose(torch.cov(components.T), torch.eye(2), atol=1e-3)
+    fit = torch.linalg.lstsq(torch.cat([components, torch.ones(500, 1)], 1), position).solution
+    residual = position - torch.cat([components, torch.ones(500, 1)], 1) @ fit
+    assert residual.var() < 1e-3 * position.var()  # the 2 components are the position
+    model.save(tmp_path)
+    loaded = ImageModeClassifier.load(tmp_path)
+    assert torch.equal(loaded.keypoint_basis, model.keypoint_basis)
+    assert torch.allclose(loaded.heads(copies[:5]), model.heads(copies[:5]))
+    assert ImageModeClassifier(replace(config, components=0)).weights[0].shape[1] == 16

@@ -95,6 +95,7 @@ class TrainConfig:
     keypoint_updates: int = KeypointPretraining.updates
     # a frozen encoder's keypoints (its last convolution's width); see Trainer._image_classifier
     frozen_keypoints: int = ImageClassifierConfig.channels[-1]
+    keypoint_components: int = 0  # a frozen encoder's heads read this many principal components (0: every keypoint)
     restarts: int = 1  # independent races trained to the end; see train_classifier
     image_restarts: int | None = None  # an image classifier's restarts (None: restarts); see training_with_camera
     committee: bool = False  # every hypothesis trained to the end and kept (no race): see grounding.uncertainty
@@ -469,12 +470,12 @@ class Trainer:
         once 0.939). Fewer keypoints won on development seeds and lost on the record seeds, so
         the default stays 8 (docs/pixels.md, "Two keypoints")."""
         config = self.config
-        channels = ImageClassifierConfig.channels
+        channels, components = ImageClassifierConfig.channels, 0
         if self.frozen_encoder:
-            channels = (*channels[:-1], config.frozen_keypoints)
+            channels, components = (*channels[:-1], config.frozen_keypoints), config.keypoint_components
         return ImageModeClassifier(ImageClassifierConfig(
             camera.shape, modes, config.hidden, config.hypotheses, channels=channels, views=camera.views,
-            proprio=camera.proprio_width), seed=config.seed).to(self.device)
+            proprio=camera.proprio_width, components=components), seed=config.seed).to(self.device)
 
     def _parameters(self) -> list[torch.nn.Parameter]:
         """What the GLiDE losses train: the classifier (less a frozen encoder) and psi."""

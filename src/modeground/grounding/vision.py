@@ -59,10 +59,13 @@ class ImageClassifierConfig:
     patch: int = 4
     views: int = 1
     proprio: int = 0
+    components: int = 0  # the heads read the keypoints' top principal components, whitened (0: every keypoint)
 
     def __post_init__(self) -> None:
         if self.image_shape[2] % self.views:
             raise ValueError(f"{self.image_shape[2]} image channels do not split into {self.views} views")
+        if not 0 <= self.components <= 2 * self.channels[-1] * self.views:
+            raise ValueError(f"components must be in 0..{2 * self.channels[-1] * self.views}, not {self.components}")
 
 
 def check_image_size(size: int) -> None:
@@ -93,7 +96,8 @@ def spatial_softmax(maps: torch.Tensor, temperature: float = 0.05) -> torch.Tens
 
 
 # the buffers that standardise a classifier's inputs, its images' first
-NORMALIZATIONS = ("input_mean", "input_scale", "proprio_mean", "proprio_scale", "keypoint_mean", "keypoint_scale")
+NORMALIZATIONS = ("input_mean", "input_scale", "proprio_mean", "proprio_scale", "keypoint_mean", "keypoint_scale",
+                  "keypoint_basis")
 IMAGE_CHUNK = 1024  # images made float at once by the first convolution: 170 MB of 84 x 84 x 6
 
 
@@ -140,7 +144,7 @@ class ImageModeClassifier(nn.Module):
                     layers += [nn.ReLU(), nn.Conv2d(channels, width * views, 3, padding=1, groups=views)]
                 channels = width * views
         self.encoder = nn.Sequential(*layers)
-        sizes = (2 * channels + config.proprio, *config.hidden, config.num_modes)
+        sizes = ((config.components or 2 * channels) + config.proprio, *config.hidden, config.num_modes)
         self.weights, self.biases = batched_layers(sizes, config.heads, seed)
         self.register_buffer("input_mean", torch.zeros(config.image_shape))
         self.register_buffer("input_scale", torch.ones(()))
@@ -148,6 +152,7 @@ class ImageModeClassifier(nn.Module):
         self.register_buffer("proprio_scale", torch.ones(config.proprio))
         self.register_buffer("keypoint_mean", torch.zeros(2 * channels))
         self.register_buffer("keypoint_scale", torch.ones(2 * channels))
+        self.register_buffer("keypoint_basis", torch.zeros(2 * channels, config.components))
 
     @property
     def device(self) -> torch.device:
@@ -184,9 +189,19 @@ class ImageModeClassifier(nn.Module):
     def set_keypoint_normalization(self, keypoints: torch.Tensor) -> None:
         """Standardise the keypoints the heads see by each one's mean and deviation over
         ``keypoints: (M, 2 * keypoints)``, as a frozen encoder's are
-        (:mod:`~modeground.grounding.keypoints`)."""
+        (:mod:`~modeground.grounding.keypoints`); with ``config.components`` C, project them
+        on their top C principal components there, each scaled to unit variance.
+
+        Why: a frozen encoder's keypoints of one moving object are near copies of its
+        position (on the 2D task, the first 2 components hold 99.3-99.5 % of the variance),
+        and the heads' training breaks down on copies of one position (docs/pixels.md)."""
         self.keypoint_mean.copy_(keypoints.mean(0))
         self.keypoint_scale.copy_(keypoints.std(0).clamp_min(1e-3))
+        if self.config.components:
+            centred = (keypoints - self.keypoint_mean) / self.keypoint_scale
+            _, singular, directions = torch.linalg.svd(centred, full_matrices=False)
+            spread = (singular[:self.config.components] / max(len(keypoints) - 1, 1) ** 0.5).clamp_min(1e-6)
+            self.keypoint_basis.copy_(directions[:self.config.components].T / spread)
 
     def forward(self, images: torch.Tensor, proprio: torch.Tensor | None = None) -> torch.Tensor:
         lead = images.shape[:-3]
@@ -196,6 +211,8 @@ class ImageModeClassifier(nn.Module):
     def heads(self, keypoints: torch.Tensor, proprio: torch.Tensor | None = None) -> torch.Tensor:
         """``keypoints: (B, 2 * keypoints)`` the encoder's, ``proprio: (B, P)`` -> logits ``(heads, B, K)``."""
         features = (keypoints - self.keypoint_mean) / self.keypoint_scale
+        if self.config.components:
+            features = features @ self.keypoint_basis
         if self.config.proprio:
             if proprio is None:
                 raise ValueError(f"this classifier reads {self.config.proprio} proprioceptive inputs beside the images")

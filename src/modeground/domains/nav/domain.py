@@ -49,9 +49,13 @@ def nav_train_config() -> TrainConfig:
     It keeps 8 keypoints: 2 (``frozen_keypoints``) raised the 5-mode development seeds 12,
     13 and 15 from 0.830, 0.190 and 0.723 to 0.927, 0.825 and 0.814, but lowered the record
     seeds' median mIoU from 0.804 to 0.712 on 5 modes, and 4-mode seeds 0-2 from 0.891,
-    0.905 and 0.891 to 0.733, 0.725 and 0.817 (docs/pixels.md)."""
+    0.905 and 0.891 to 0.733, 0.725 and 0.817 (docs/pixels.md). The CNN's heads train 4
+    times on the one frozen encoder, the lowest final loss kept (``image_restarts``): on the
+    5-mode development seeds 12-15 the median mIoU rose from 0.777 to 0.798; on the record
+    seeds the lowest 5-mode run rose from 0.303 to 0.709 and no median fell (docs/pixels.md)."""
     return with_failure_loss(TrainConfig(epochs=60, race_epochs=10, anneal_epochs=20, warmup_epochs=5,
-                                         min_updates=2400, image_race_epochs=30, image_encoder="keypoints"), "log")
+                                         min_updates=2400, image_race_epochs=30, image_encoder="keypoints",
+                                         image_restarts=4), "log")
 
 
 OBSERVATIONS = ("state", "image")
