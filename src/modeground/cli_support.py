@@ -77,7 +77,7 @@ def train_config(seed: int, epochs: Optional[int], hypotheses: Optional[int], ba
                   failure_loss: Optional[str] = None, restarts: Optional[int] = None,
                   initial_mode_prior: Optional[float] = None, outcome_weight: Optional[float] = None,
                   image_encoder: Optional[str] = None, keypoint_updates: Optional[int] = None,
-                  image_restarts: Optional[int] = None):
+                  image_restarts: Optional[int] = None, keypoint_components: Optional[int] = None):
     """``base`` (default: ``TrainConfig()``, what ``modeground train`` uses) with the command's overrides."""
     from dataclasses import replace
 
@@ -105,6 +105,8 @@ def train_config(seed: int, epochs: Optional[int], hypotheses: Optional[int], ba
         config = replace(config, keypoint_updates=keypoint_updates)
     if image_restarts is not None:
         config = replace(config, image_restarts=image_restarts)
+    if keypoint_components is not None:
+        config = replace(config, keypoint_components=keypoint_components)
     return config
 
 
@@ -128,7 +130,7 @@ def finish_run_config(config, domain, seed: int, *, ablations: Optional[str], ep
                        failure_loss=None, backend: str, model, base_url, demos_file, spec, workers=None, demos=None,
                        budget=None, sampling="uniform", sampling_rounds=3, uncertainty="auto", executor="process",
                        address=None, initial_mode_prior=None, outcome_weight=None, aim_on=None,
-                       image_encoder=None, keypoint_updates=None, image_restarts=None):
+                       image_encoder=None, keypoint_updates=None, image_restarts=None, keypoint_components=None):
     """The domain's defaults (``config``) with the options a user gave; a ``budget`` replaces
     the domain's replay counts and probe rounds (:func:`modeground.config.with_budget`)."""
     from dataclasses import replace
@@ -146,7 +148,7 @@ def finish_run_config(config, domain, seed: int, *, ablations: Optional[str], ep
         config = replace(config, probes=replace(config.probes, aim_on=aim_on))
     changes = {"train": train_config(seed, epochs, hypotheses, config.train, failure_loss, restarts,
                                      initial_mode_prior, outcome_weight, image_encoder, keypoint_updates,
-                                     image_restarts),
+                                     image_restarts, keypoint_components),
                "llm": LLMConfig(backend=backend, model=model, base_url=base_url),
                "demos_file": str(demos_file) if demos_file else None, "spec_file": str(spec) if spec else None,
                "executor": executor, "address": address}
@@ -208,6 +210,9 @@ KEYPOINT_UPDATES_OPTION = typer.Option(None, min=1, help="Adam steps of the keyp
 IMAGE_RESTARTS_OPTION = typer.Option(None, min=1, help="restarts of an image run's CNN alone, the lowest final "
                                     "training loss kept; with --image-encoder keypoints they share one pretrained "
                                     "encoder and differ in their heads (default: --restarts)")
+KEYPOINT_COMPONENTS_OPTION = typer.Option(None, min=0, help="with --image-encoder keypoints, the heads read this "
+                                          "many principal components of the frozen keypoints, whitened (0: every "
+                                          "keypoint; default: the domain's)")
 UNCERTAINTY_OPTION = typer.Option("auto", help="what --sampling active aims at: outcome (replays whose success "
                                   "the committee of hypotheses splits on; domains that foresee a replay's states), "
                                   "disagreement (states whose mode it splits on), entropy (of its beliefs); auto: "

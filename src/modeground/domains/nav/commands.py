@@ -23,6 +23,7 @@ from modeground.cli_support import (
     HYPOTHESES_OPTION,
     IMAGE_ENCODER_OPTION,
     IMAGE_RESTARTS_OPTION,
+    KEYPOINT_COMPONENTS_OPTION,
     KEYPOINT_UPDATES_OPTION,
     MODEL_OPTION,
     RESTARTS_OPTION,
@@ -192,6 +193,7 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
             image_encoder: Optional[str] = IMAGE_ENCODER_OPTION,
             keypoint_updates: Optional[int] = KEYPOINT_UPDATES_OPTION,
             image_restarts: Optional[int] = IMAGE_RESTARTS_OPTION,
+            keypoint_components: Optional[int] = KEYPOINT_COMPONENTS_OPTION,
             spec: Optional[Path] = SPEC_OPTION,
             backend: str = BACKEND_OPTION,
             model: Optional[str] = MODEL_OPTION,
@@ -226,7 +228,8 @@ def run_nav(task: Optional[Path] = typer.Option(None, help="nav task file"),
                                     sampling_rounds=sampling_rounds, uncertainty=uncertainty,
                                     initial_mode_prior=initial_mode_prior, aim_on=aim_on,
                                     image_encoder=image_encoder, keypoint_updates=keypoint_updates,
-                                    image_restarts=image_restarts)
+                                    image_restarts=image_restarts,
+                                    keypoint_components=keypoint_components)
         results = run_with_progress(domain, config, out)
     print_run(results, out, ("mode_overlap", "mode_miou", "label_accuracy", "train_seconds"), "mode_overlap",
                "_overlap")

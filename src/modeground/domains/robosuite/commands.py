@@ -22,6 +22,7 @@ from modeground.cli_support import (
     HYPOTHESES_OPTION,
     IMAGE_ENCODER_OPTION,
     IMAGE_RESTARTS_OPTION,
+    KEYPOINT_COMPONENTS_OPTION,
     KEYPOINT_UPDATES_OPTION,
     MODEL_OPTION,
     RESTARTS_OPTION,
@@ -88,6 +89,7 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
                   image_encoder: Optional[str] = IMAGE_ENCODER_OPTION,
                   keypoint_updates: Optional[int] = KEYPOINT_UPDATES_OPTION,
                   image_restarts: Optional[int] = IMAGE_RESTARTS_OPTION,
+                  keypoint_components: Optional[int] = KEYPOINT_COMPONENTS_OPTION,
                   epochs: Optional[int] = EPOCHS_OPTION, hypotheses: Optional[int] = HYPOTHESES_OPTION,
                   restarts: Optional[int] = RESTARTS_OPTION,
                   budget: Optional[int] = BUDGET_OPTION, sampling: str = SAMPLING_OPTION,
@@ -121,7 +123,8 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
                                     executor=executor, address=address,
                                     budget=budget, sampling=sampling, sampling_rounds=sampling_rounds,
                                     uncertainty=uncertainty, aim_on=aim_on, image_encoder=image_encoder,
-                                    keypoint_updates=keypoint_updates, image_restarts=image_restarts)
+                                    keypoint_updates=keypoint_updates, image_restarts=image_restarts,
+                                    keypoint_components=keypoint_components)
         results = run_with_progress(domain, config, out)
     print_run(results, out, ("mode_accuracy", "replay_success_fraction"), "mode_accuracy", "_accuracy")
 
