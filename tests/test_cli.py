@@ -181,6 +181,10 @@ def test_run_nav_on_images_aims_its_rounds_by_a_state_classifier_when_asked(tmp_
         refused = run("run", "nav", "--modes", 3, "--observations", "image", *extra, "--out", tmp_path / "refused")
         assert refused.exit_code == 2 and message in refused.output, refused.output
     assert not (tmp_path / "refused").exists()
+    too_many = run("run", "nav", "--modes", 3, "--observations", "image", "--image-size", 32, "--n-success", 10,
+                   "--n-fail", 10, "--epochs", 1, "--keypoint-updates", 1, "--keypoint-components", 17,
+                   "--ablations", "none", "--out", tmp_path / "components")
+    assert too_many.exit_code == 2 and "'--keypoint-components' is 17" in too_many.output, too_many.output
 
 
 def _bad_task(tmp_path):

@@ -115,6 +115,8 @@ class TrainConfig:
             raise ValueError(f"frozen_keypoints must be at least 1, not {self.frozen_keypoints}")
         if self.restarts < 1:
             raise ValueError(f"restarts must be at least 1, not {self.restarts}")
+        if self.keypoint_components < 0:
+            raise ValueError(f"keypoint_components must be at least 0, not {self.keypoint_components}")
         if self.image_restarts is not None and self.image_restarts < 1:
             raise ValueError(f"image_restarts must be at least 1, not {self.image_restarts}")
         if self.image_encoder not in IMAGE_ENCODERS:
@@ -473,6 +475,10 @@ class Trainer:
         channels, components = ImageClassifierConfig.channels, 0
         if self.frozen_encoder:
             channels, components = (*channels[:-1], config.frozen_keypoints), config.keypoint_components
+            if components > 2 * config.frozen_keypoints * camera.views:
+                raise InputError(f"option '--keypoint-components' is {components}; {camera.views} view(s) of "
+                                 f"{config.frozen_keypoints} keypoints give at most "
+                                 f"{2 * config.frozen_keypoints * camera.views} numbers")
         return ImageModeClassifier(ImageClassifierConfig(
             camera.shape, modes, config.hidden, config.hypotheses, channels=channels, views=camera.views,
             proprio=camera.proprio_width, components=components), seed=config.seed).to(self.device)
