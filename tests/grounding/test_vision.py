@@ -248,3 +248,19 @@ def test_heads_on_principal_components_read_the_keypoints_whitened_and_keep_them
     assert torch.equal(loaded.keypoint_basis, model.keypoint_basis)
     assert torch.allclose(loaded.heads(copies[:5]), model.heads(copies[:5]))
     assert ImageModeClassifier(replace(config, components=0)).weights[0].shape[1] == 16
+
+
+def test_a_frozen_encoder_training_saved_before_the_keypoint_basis_existed_resumes(tmp_path):
+    from safetensors.torch import load_file, save_file
+
+    task = generate_task(3, 0)
+    data, _ = augment(task, scripted_demos(task, 3, seed=0), 10, 10, seed=0)
+    camera = TopDownCamera(task, size=32)
+    config = replace(nav_train_config(), epochs=2, race_epochs=1, hypotheses=2, batch_size=20, min_updates=0,
+                     keypoint_updates=5, image_restarts=None)
+    feasibility = task.spec().feasibility_matrix()
+    first = Trainer(data, feasibility, config, tmp_path, camera=camera).run()
+    state = tmp_path / "train_state.safetensors"
+    save_file({k: v for k, v in load_file(str(state)).items() if k != "model.keypoint_basis"}, str(state))  # 0.19.0's
+    resumed = Trainer(data, feasibility, config, tmp_path, camera=camera).run(resume=True)
+    assert torch.equal(resumed.weights[0], first.weights[0])

@@ -707,7 +707,8 @@ class Trainer:
         tensors = load_file(str(self.workdir / "train_state.safetensors"))
         if meta["kept_head"] is not None:
             self._narrow_to(0)  # the saved weights are the kept head's alone
-        self.model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
+        weights = {k[6:]: v for k, v in tensors.items() if k.startswith("model.")}
+        self.model.load_state_dict(self.model.completed(weights) if self.images else weights)
         if self.dynamics is not None:
             self.dynamics.load_state_dict({k[4:]: v for k, v in tensors.items() if k.startswith("dyn.")})
         state: dict = {}

@@ -256,8 +256,11 @@ class ImageModeClassifier(nn.Module):
     def load(cls, directory: str | Path) -> ImageModeClassifier:
         raw, tensors = read_checkpoint(directory)
         model = cls(ImageClassifierConfig(**{**raw, **{k: tuple(raw[k]) for k in ("image_shape", "hidden", "channels")}}))
-        # none in a checkpoint of 0.5.0 (images alone) or before 0.17.0 (keypoints not standardised)
-        for name in NORMALIZATIONS[2:]:
-            tensors.setdefault(name, getattr(model, name))
-        model.load_state_dict(tensors)
+        model.load_state_dict(model.completed(tensors))
         return model
+
+    def completed(self, tensors: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """``tensors``, a saved state of this model, with the standardisation buffers that
+        states written before them lack at this model's defaults: the proprioception's (0.5.0
+        read images alone), the keypoints' (0.17.0) and their basis (0.20.0)."""
+        return {**{name: getattr(self, name) for name in NORMALIZATIONS[2:]}, **tensors}
