@@ -475,10 +475,6 @@ class Trainer:
         channels, components = ImageClassifierConfig.channels, 0
         if self.frozen_encoder:
             channels, components = (*channels[:-1], config.frozen_keypoints), config.keypoint_components
-            if components > 2 * config.frozen_keypoints * camera.views:
-                raise InputError(f"option '--keypoint-components' is {components}; {camera.views} view(s) of "
-                                 f"{config.frozen_keypoints} keypoints give at most "
-                                 f"{2 * config.frozen_keypoints * camera.views} numbers")
         return ImageModeClassifier(ImageClassifierConfig(
             camera.shape, modes, config.hidden, config.hypotheses, channels=channels, views=camera.views,
             proprio=camera.proprio_width, components=components), seed=config.seed).to(self.device)

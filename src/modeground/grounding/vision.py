@@ -64,8 +64,10 @@ class ImageClassifierConfig:
     def __post_init__(self) -> None:
         if self.image_shape[2] % self.views:
             raise ValueError(f"{self.image_shape[2]} image channels do not split into {self.views} views")
-        if not 0 <= self.components <= 2 * self.channels[-1] * self.views:
-            raise ValueError(f"components must be in 0..{2 * self.channels[-1] * self.views}, not {self.components}")
+        numbers = 2 * self.channels[-1] * self.views
+        if not 0 <= self.components <= numbers:
+            raise InputError(f"option '--keypoint-components' is {self.components}; {self.views} view(s) of "
+                             f"{self.channels[-1]} keypoints give 0 to {numbers} numbers")
 
 
 def check_image_size(size: int) -> None:
