@@ -133,7 +133,8 @@ def test_run_nav_on_images_trains_a_cnn_beside_the_state_classifier_and_resumes(
     result = run(*args)
     assert result.exit_code == 0, result.output
     results = json.loads((out / "results.json").read_text())
-    assert json.loads((out / "model" / "model.json").read_text())["kind"] == "cnn"
+    cnn = json.loads((out / "model" / "model.json").read_text())
+    assert cnn["kind"] == "cnn" and cnn["background"] and cnn["components"] == 2  # the still table subtracted
     trained = json.loads((out / "model" / "train.json").read_text())
     assert trained["config"]["image_encoder"] == "keypoints" and trained["config"]["keypoint_updates"] == 10
     assert len(trained["summary"]["restarts"]) == 4  # the CNN's heads, on one encoder; the states ablation once
@@ -169,7 +170,8 @@ def test_run_nav_on_images_aims_its_rounds_by_a_state_classifier_when_asked(tmp_
     assert result.exit_code == 0, result.output
     assert json.loads((out / "probes" / "model_1" / "model.json").read_text())["kind"] == "mlp"
     assert "restarts" not in json.loads((out / "probes" / "model_1" / "train.json").read_text())["summary"]
-    assert json.loads((out / "model" / "model.json").read_text())["kind"] == "cnn"
+    model = json.loads((out / "model" / "model.json").read_text())
+    assert model["kind"] == "cnn" and not model["background"]  # end to end: the paper's CNN, on the colour image
     cnn = json.loads((out / "model" / "train.json").read_text())
     assert [r["seed"] for r in cnn["summary"]["restarts"]] == [0, 1] and cnn["config"]["restarts"] == 2
     assert json.loads((out / "config.json").read_text())["probes"]["aim_on"] == "states"

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
@@ -73,11 +74,37 @@ DEMOS_FILE_HELP = "demonstrations from a file instead of scripted ones"
 SPEC_HELP = "a task spec file to use instead of asking the LLM"
 
 
+@dataclass(frozen=True)
+class ImageOptions:
+    """A command's options for training on images; None keeps the domain's default
+    (``TrainConfig.image_encoder``, ``keypoint_updates``, ``image_restarts``,
+    ``keypoint_components`` and ``image_background``)."""
+
+    encoder: Optional[str] = None
+    keypoint_updates: Optional[int] = None
+    restarts: Optional[int] = None
+    keypoint_components: Optional[int] = None
+    background_subtraction: Optional[bool] = None
+
+    def applied(self, config):
+        """``config`` with the options given. ``--image-encoder end-to-end`` alone is the
+        paper's CNN, on the colour image: a domain's background subtraction goes with its
+        frozen keypoint encoder unless asked for."""
+        from dataclasses import replace
+
+        background = self.background_subtraction
+        if background is None and self.encoder == "end-to-end":
+            background = False
+        given = {"image_encoder": self.encoder, "keypoint_updates": self.keypoint_updates,
+                 "image_restarts": self.restarts, "keypoint_components": self.keypoint_components,
+                 "image_background": background}
+        return replace(config, **{name: value for name, value in given.items() if value is not None})
+
+
 def train_config(seed: int, epochs: Optional[int], hypotheses: Optional[int], base=None,
                   failure_loss: Optional[str] = None, restarts: Optional[int] = None,
                   initial_mode_prior: Optional[float] = None, outcome_weight: Optional[float] = None,
-                  image_encoder: Optional[str] = None, keypoint_updates: Optional[int] = None,
-                  image_restarts: Optional[int] = None, keypoint_components: Optional[int] = None):
+                  image: ImageOptions = ImageOptions()):
     """``base`` (default: ``TrainConfig()``, what ``modeground train`` uses) with the command's overrides."""
     from dataclasses import replace
 
@@ -99,15 +126,7 @@ def train_config(seed: int, epochs: Optional[int], hypotheses: Optional[int], ba
         config = replace(config, weights=replace(config.weights, initial_mode_prior=initial_mode_prior))
     if outcome_weight is not None:
         config = replace(config, weights=replace(config.weights, outcome=outcome_weight))
-    if image_encoder is not None:
-        config = replace(config, image_encoder=image_encoder)
-    if keypoint_updates is not None:
-        config = replace(config, keypoint_updates=keypoint_updates)
-    if image_restarts is not None:
-        config = replace(config, image_restarts=image_restarts)
-    if keypoint_components is not None:
-        config = replace(config, keypoint_components=keypoint_components)
-    return config
+    return image.applied(config)
 
 
 def ablation_names(value: Optional[str], domain) -> tuple[str, ...]:
@@ -130,7 +149,7 @@ def finish_run_config(config, domain, seed: int, *, ablations: Optional[str], ep
                        failure_loss=None, backend: str, model, base_url, demos_file, spec, workers=None, demos=None,
                        budget=None, sampling="uniform", sampling_rounds=3, uncertainty="auto", executor="process",
                        address=None, initial_mode_prior=None, outcome_weight=None, aim_on=None,
-                       image_encoder=None, keypoint_updates=None, image_restarts=None, keypoint_components=None):
+                       image: ImageOptions = ImageOptions()):
     """The domain's defaults (``config``) with the options a user gave; a ``budget`` replaces
     the domain's replay counts and probe rounds (:func:`modeground.config.with_budget`)."""
     from dataclasses import replace
@@ -147,8 +166,7 @@ def finish_run_config(config, domain, seed: int, *, ablations: Optional[str], ep
     if aim_on is not None:
         config = replace(config, probes=replace(config.probes, aim_on=aim_on))
     changes = {"train": train_config(seed, epochs, hypotheses, config.train, failure_loss, restarts,
-                                     initial_mode_prior, outcome_weight, image_encoder, keypoint_updates,
-                                     image_restarts, keypoint_components),
+                                     initial_mode_prior, outcome_weight, image),
                "llm": LLMConfig(backend=backend, model=model, base_url=base_url),
                "demos_file": str(demos_file) if demos_file else None, "spec_file": str(spec) if spec else None,
                "executor": executor, "address": address}
@@ -213,6 +231,11 @@ IMAGE_RESTARTS_OPTION = typer.Option(None, min=1, help="restarts of an image run
 KEYPOINT_COMPONENTS_OPTION = typer.Option(None, min=0, help="with --image-encoder keypoints, the heads read this "
                                           "many principal components of the frozen keypoints, whitened (0: every "
                                           "keypoint; default: the domain's)")
+BACKGROUND_SUBTRACTION_OPTION = typer.Option(
+    None, "--background-subtraction/--no-background-subtraction",
+    help="the CNN reads each pixel's change from the still scene (the training images' median), as a share of the "
+         "largest change seen there, instead of the colour image: for a fixed camera over a still scene "
+         "(default: the domain's)")
 UNCERTAINTY_OPTION = typer.Option("auto", help="what --sampling active aims at: outcome (replays whose success "
                                   "the committee of hypotheses splits on; domains that foresee a replay's states), "
                                   "disagreement (states whose mode it splits on), entropy (of its beliefs); auto: "

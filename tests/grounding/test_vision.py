@@ -257,10 +257,55 @@ def test_a_frozen_encoder_training_saved_before_the_keypoint_basis_existed_resum
     data, _ = augment(task, scripted_demos(task, 3, seed=0), 10, 10, seed=0)
     camera = TopDownCamera(task, size=32)
     config = replace(nav_train_config(), epochs=2, race_epochs=1, hypotheses=2, batch_size=20, min_updates=0,
-                     keypoint_updates=5, image_restarts=None)
+                     keypoint_updates=5, image_restarts=None, keypoint_components=0, image_background=False)
     feasibility = task.spec().feasibility_matrix()
     first = Trainer(data, feasibility, config, tmp_path, camera=camera).run()
     state = tmp_path / "train_state.safetensors"
-    save_file({k: v for k, v in load_file(str(state)).items() if k != "model.keypoint_basis"}, str(state))  # 0.19.0's
+    later = ("model.keypoint_basis", "model.background", "model.change_scale")
+    save_file({k: v for k, v in load_file(str(state)).items() if k not in later}, str(state))  # 0.19.0's
     resumed = Trainer(data, feasibility, config, tmp_path, camera=camera).run(resume=True)
     assert torch.equal(resumed.weights[0], first.weights[0])
+
+
+def test_change_images_show_what_moved_the_same_over_any_colour_and_are_not_amplified_where_nothing_moved(tmp_path):
+    scene = np.zeros((16, 16, 3), np.uint8)
+    scene[:, :8], scene[:, 8:] = (31, 119, 180), (237, 237, 237)  # a blue half and a light half
+    mover = np.array([20, 20, 20], np.uint8)
+    images = []
+    for r in range(0, 14, 2):  # a 2 x 2 dark square over every pixel of rows 0-13 once; rows 14-15 never
+        for c in range(0, 16, 2):
+            image = scene.copy()
+            image[r:r + 2, c:c + 2] = mover
+            images.append(image)
+    images = np.stack(images)
+    model = ImageModeClassifier(ImageClassifierConfig((16, 16, 3), 3, hidden=(8,), background=True), seed=0)
+    assert model.encoder[0].in_channels == 1  # one change per view, not three colours
+    model.set_normalization(images[:20], None, torch.as_tensor(images))
+    assert torch.equal(model.background, torch.as_tensor(scene).float())
+    half = scene.copy()
+    half[5, 3] = np.rint(0.5 * scene[5, 3] + 0.5 * mover)  # half covered, over blue
+    half[5, 12] = np.rint(0.5 * scene[5, 12] + 0.5 * mover)  # and over the light half
+    half[15, 12] = mover  # where nothing moved in training
+    change = model.change_images(torch.as_tensor(half[None]))[0, ..., 0]
+    assert abs(change[5, 3] - 0.5) < 0.02 and abs(change[5, 12] - 0.5) < 0.02
+    plain = (torch.as_tensor(half).float() - model.background).norm(dim=-1)
+    assert plain[5, 12] > 1.9 * plain[5, 3]  # the colour image shows the same cover twice as strongly on light
+    assert change[15, 12] < 2.5  # over the view's typical change (blue's), not over a tenth of an intensity level
+    assert change[0, 0] == 0 and change[5, 4] == 0
+    model.save(tmp_path)
+    loaded = ImageModeClassifier.load(tmp_path)
+    assert torch.equal(loaded.features(torch.as_tensor(images[:4])), model.features(torch.as_tensor(images[:4])))
+
+
+def test_a_frozen_encoder_on_change_images_is_pretrained_and_trained_from_them(tmp_path):
+    task = generate_task(3, 0)
+    data, _ = augment(task, scripted_demos(task, 3, seed=0), 10, 10, seed=0)
+    camera = TopDownCamera(task, size=32)
+    config = replace(nav_train_config(), epochs=2, race_epochs=1, hypotheses=2, batch_size=20, min_updates=0,
+                     keypoint_updates=5, image_restarts=None, image_background=True)
+    feasibility = task.spec().feasibility_matrix()
+    model = Trainer(data, feasibility, config, tmp_path, camera=camera).run()
+    assert model.config.background and model.encoder[0].in_channels == 1
+    assert torch.equal(model.background, torch.as_tensor(camera.table).float())  # the still scene is the table
+    resumed = Trainer(data, feasibility, config, tmp_path, camera=camera).run(resume=True)
+    assert torch.equal(resumed.change_scale, model.change_scale) and torch.equal(resumed.weights[0], model.weights[0])

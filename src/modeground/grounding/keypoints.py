@@ -24,7 +24,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from modeground.grounding.vision import ImageModeClassifier
+from modeground.grounding.vision import ImageModeClassifier, input_channels
 
 
 @dataclass(frozen=True)
@@ -73,10 +73,9 @@ def keypoint_blobs(keypoints: torch.Tensor, size: tuple[int, int], sigma: float)
 
 def reconstruction_target(model: ImageModeClassifier, images: torch.Tensor) -> torch.Tensor:
     """``images: (B, H, W, C) uint8`` -> ``(B, C, 2h, 2w)`` at twice the encoder's map size
-    (h, w), standardised as the encoder sees them (less the mean image, over the spread)
-    and averaged over the pixels of each target cell."""
-    standard = (images.float() - model.input_mean) / model.input_scale
-    return F.avg_pool2d(standard.permute(0, 3, 1, 2), model.config.patch // 2)
+    (h, w), standardised as the encoder sees them (``model.standardised``) and averaged
+    over the pixels of each target cell."""
+    return F.avg_pool2d(model.standardised(images), model.config.patch // 2)
 
 
 def pretrain_keypoints(model: ImageModeClassifier, table, config: KeypointPretraining, seed: int) -> list[float]:
@@ -88,7 +87,7 @@ def pretrain_keypoints(model: ImageModeClassifier, table, config: KeypointPretra
     generator = torch.Generator().manual_seed(seed)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
-        decoder = KeypointDecoder(keypoints, image_shape[2], config.width).to(model.device)
+        decoder = KeypointDecoder(keypoints, input_channels(model.config), config.width).to(model.device)
     encoder = list(model.encoder.parameters())
     optimizer = torch.optim.Adam([*encoder, *decoder.parameters()], lr=config.lr)
     losses = []

@@ -96,6 +96,8 @@ class TrainConfig:
     # a frozen encoder's keypoints (its last convolution's width); see Trainer._image_classifier
     frozen_keypoints: int = ImageClassifierConfig.channels[-1]
     keypoint_components: int = 0  # a frozen encoder's heads read this many principal components (0: every keypoint)
+    # an image classifier reads each pixel's change from the still scene (ImageModeClassifier.change_images)
+    image_background: bool = False
     restarts: int = 1  # independent races trained to the end; see train_classifier
     image_restarts: int | None = None  # an image classifier's restarts (None: restarts); see training_with_camera
     committee: bool = False  # every hypothesis trained to the end and kept (no race): see grounding.uncertainty
@@ -448,7 +450,8 @@ class Trainer:
                                        config.dynamics_sees_state, seen).to(self.device)
                          if config.weights.dynamics > 0 else None)
         valid = data.states[data.mask]
-        self.model.set_normalization(*self._normalization_sample(valid))
+        self.model.set_normalization(*self._normalization_sample(valid),
+                                     **({"table": self.data.distinct} if self.images else {}))
         self.low, self.high = torch.from_numpy(valid.min(0)), torch.from_numpy(valid.max(0))  # the prior's box
         any_state = self.images and getattr(camera, "renders_any_state", False)  # a user's camera may not say
         self.prior_images = self._box_images(camera) if any_state else None
@@ -477,7 +480,8 @@ class Trainer:
             channels, components = (*channels[:-1], config.frozen_keypoints), config.keypoint_components
         return ImageModeClassifier(ImageClassifierConfig(
             camera.shape, modes, config.hidden, config.hypotheses, channels=channels, views=camera.views,
-            proprio=camera.proprio_width, components=components), seed=config.seed).to(self.device)
+            proprio=camera.proprio_width, components=components, background=config.image_background),
+            seed=config.seed).to(self.device)
 
     def _parameters(self) -> list[torch.nn.Parameter]:
         """What the GLiDE losses train: the classifier (less a frozen encoder) and psi."""

@@ -60,6 +60,7 @@ class ImageClassifierConfig:
     views: int = 1
     proprio: int = 0
     components: int = 0  # the heads read the keypoints' top principal components, whitened (0: every keypoint)
+    background: bool = False  # the encoder reads each pixel's change from a still scene (``change_images``)
 
     def __post_init__(self) -> None:
         if self.image_shape[2] % self.views:
@@ -68,6 +69,11 @@ class ImageClassifierConfig:
         if not 0 <= self.components <= numbers:
             raise InputError(f"option '--keypoint-components' is {self.components}; {self.views} view(s) of "
                              f"{self.channels[-1]} keypoints give 0 to {numbers} numbers")
+
+
+def input_channels(config: ImageClassifierConfig) -> int:
+    """The channels the encoder reads: the image's, or one change per view (``background``)."""
+    return config.views if config.background else config.image_shape[2]
 
 
 def check_image_size(size: int) -> None:
@@ -99,7 +105,7 @@ def spatial_softmax(maps: torch.Tensor, temperature: float = 0.05) -> torch.Tens
 
 # the buffers that standardise a classifier's inputs, its images' first
 NORMALIZATIONS = ("input_mean", "input_scale", "proprio_mean", "proprio_scale", "keypoint_mean", "keypoint_scale",
-                  "keypoint_basis")
+                  "keypoint_basis", "background", "change_scale")
 IMAGE_CHUNK = 1024  # images made float at once by the first convolution: 170 MB of 84 x 84 x 6
 
 
@@ -136,7 +142,7 @@ class ImageModeClassifier(nn.Module):
     def __init__(self, config: ImageClassifierConfig, seed: int = 0):
         super().__init__()
         self.config = config
-        channels, layers, views = config.image_shape[2], [], config.views
+        channels, layers, views = input_channels(config), [], config.views
         with torch.random.fork_rng(devices=[]):  # the encoder's initialisation, from the seed, leaving torch's own stream
             torch.manual_seed(seed)
             for i, width in enumerate(config.channels):
@@ -148,13 +154,16 @@ class ImageModeClassifier(nn.Module):
         self.encoder = nn.Sequential(*layers)
         sizes = ((config.components or 2 * channels) + config.proprio, *config.hidden, config.num_modes)
         self.weights, self.biases = batched_layers(sizes, config.heads, seed)
-        self.register_buffer("input_mean", torch.zeros(config.image_shape))
+        self.register_buffer("input_mean", torch.zeros(*config.image_shape[:2], input_channels(config)))
         self.register_buffer("input_scale", torch.ones(()))
         self.register_buffer("proprio_mean", torch.zeros(config.proprio))
         self.register_buffer("proprio_scale", torch.ones(config.proprio))
         self.register_buffer("keypoint_mean", torch.zeros(2 * channels))
         self.register_buffer("keypoint_scale", torch.ones(2 * channels))
         self.register_buffer("keypoint_basis", torch.zeros(2 * channels, config.components))
+        height, width, _ = config.image_shape
+        self.register_buffer("background", torch.zeros(config.image_shape))
+        self.register_buffer("change_scale", torch.ones(height, width, views))
 
     @property
     def device(self) -> torch.device:
@@ -164,9 +173,16 @@ class ImageModeClassifier(nn.Module):
         """The encoder's: every hypothesis's, with no dimension of hypotheses (kept whole when one is kept)."""
         return list(self.encoder.parameters())
 
-    def set_normalization(self, images: np.ndarray, proprio: np.ndarray | None = None) -> None:
+    def set_normalization(self, images: np.ndarray, proprio: np.ndarray | None = None, table=None) -> None:
         """Standardise inputs by the mean image of ``images: (M, H, W, C) uint8`` and their
-        spread about it, and ``proprio: (M, P)`` by each column's mean and deviation."""
+        spread about it, and ``proprio: (M, P)`` by each column's mean and deviation. With
+        ``config.background``, first fit the still scene: its background on ``images`` and
+        each pixel's largest change on every image of ``table`` (``table[rows] -> (images, _)``,
+        as training reads them; ``images`` where None)."""
+        if self.config.background:
+            self.background.copy_(torch.as_tensor(images).float().median(0).values)
+            self.change_scale.copy_(self._largest_change(images if table is None else table))
+            images = self.change_images(torch.as_tensor(images))
         images = torch.as_tensor(images).float()
         mean = images.mean(0)
         self.input_mean.copy_(mean)
@@ -176,13 +192,51 @@ class ImageModeClassifier(nn.Module):
             self.proprio_mean.copy_(proprio.mean(0))
             self.proprio_scale.copy_(proprio.std(0).clamp_min(1e-6))
 
+    def _largest_change(self, table, chunk: int = 2048) -> torch.Tensor:
+        """``(H, W, views)`` each pixel's largest change from the background over ``table``'s
+        images; where it is under a tenth of the view's median pixel's, that median (a pixel
+        nothing moved over in training, which should not be amplified)."""
+        largest = torch.zeros_like(self.change_scale)
+        for start in range(0, len(table), chunk):
+            part = table[torch.arange(start, min(start + chunk, len(table)))]
+            part = part[0] if isinstance(part, tuple) else torch.as_tensor(part)
+            largest = torch.maximum(largest, self._change(part.to(largest.device)).amax(0))
+        typical = largest.flatten(0, 1).median(0).values.clamp_min(1.0)
+        return torch.where(largest < 0.1 * typical, typical, largest)
+
+    def _change(self, images: torch.Tensor) -> torch.Tensor:
+        """``images: (B, H, W, C) uint8`` -> ``(B, H, W, views)`` each view's distance in colour
+        from the background, per pixel."""
+        difference = images.float() - self.background
+        return difference.reshape(*difference.shape[:-1], self.config.views, -1).norm(dim=-1)
+
+    def change_images(self, images: torch.Tensor) -> torch.Tensor:
+        """``images: (B, H, W, C) uint8`` -> ``(B, H, W, views)`` float: each pixel's change from
+        the still scene's background as a share of the largest change it showed in training,
+        about 1 wherever a moving object covers it, whatever the colour behind.
+
+        Why: the plain standardised image shows the end effector by its contrast with what
+        is under it. On the 2D table that contrast varies fourfold between the modes'
+        colours, so a marker half over a boundary pulls its keypoints toward the side of
+        higher contrast, and their error in locating it doubles near polygon edges
+        (docs/pixels.md)."""
+        return self._change(images) / self.change_scale
+
+    def standardised(self, images: torch.Tensor) -> torch.Tensor:
+        """``images: (B, H, W, C) uint8`` -> ``(B, C', H, W)`` float, what the encoder reads:
+        the image (or its change, ``config.background``) less the mean, over the spread."""
+        x = self.change_images(images) if self.config.background else images.float()
+        return ((x - self.input_mean) / self.input_scale).permute(0, 3, 1, 2)
+
     def features(self, images: torch.Tensor) -> torch.Tensor:
         """``images: (B, H, W, C) uint8`` -> ``(B, 2 * keypoints)``.
 
-        The standardisation is folded into the first (linear) convolution,
+        The colour image's standardisation is folded into the first (linear) convolution,
         ``conv((x - m) / s) = conv_{W/s}(x) - conv_{W/s}(m)``, which spares an elementwise
         pass over every image (a third of the training time, measured)."""
         first = self.encoder[0]
+        if self.config.background:
+            return spatial_softmax(self.encoder(self.standardised(images)))
         weight, groups = first.weight / self.input_scale, self.config.views
         offset = F.conv2d(self.input_mean.permute(2, 0, 1)[None], weight, stride=first.stride, groups=groups)
         x = _ImageConvolution.apply(images, weight, first.bias, first.stride[0], groups)
@@ -264,5 +318,6 @@ class ImageModeClassifier(nn.Module):
     def completed(self, tensors: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """``tensors``, a saved state of this model, with the standardisation buffers that
         states written before them lack at this model's defaults: the proprioception's (0.5.0
-        read images alone), the keypoints' (0.17.0) and their basis (0.20.0)."""
+        read images alone), the keypoints' (0.17.0), their basis (0.20.0) and the still
+        scene's (0.21.0)."""
         return {**{name: getattr(self, name) for name in NORMALIZATIONS[2:]}, **tensors}

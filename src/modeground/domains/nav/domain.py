@@ -52,10 +52,15 @@ def nav_train_config() -> TrainConfig:
     0.905 and 0.891 to 0.733, 0.725 and 0.817 (docs/pixels.md). The CNN's heads train 4
     times on the one frozen encoder, the lowest final loss kept (``image_restarts``): on the
     5-mode development seeds 12-15 the median mIoU rose from 0.777 to 0.798; on the record
-    seeds the lowest 5-mode run rose from 0.303 to 0.709 and no median fell (docs/pixels.md)."""
+    seeds the lowest 5-mode run rose from 0.303 to 0.709 and no median fell (docs/pixels.md).
+    The encoder reads the image less the still table (``image_background``) and the heads
+    its keypoints' 2 principal components (``keypoint_components``): the table's colours
+    no longer move the keypoints near polygon edges, and the heads see one position, not 8
+    near copies of it; on the 5-mode development seeds 12-15 the median mIoU rose from
+    0.798 to 0.881, where either change alone left it at 0.798 or collapsed (docs/pixels.md)."""
     return with_failure_loss(TrainConfig(epochs=60, race_epochs=10, anneal_epochs=20, warmup_epochs=5,
                                          min_updates=2400, image_race_epochs=30, image_encoder="keypoints",
-                                         image_restarts=4), "log")
+                                         image_restarts=4, image_background=True, keypoint_components=2), "log")
 
 
 OBSERVATIONS = ("state", "image")

@@ -14,6 +14,7 @@ from modeground.cli_support import (
     ADDRESS_OPTION,
     AIM_ON_OPTION,
     BACKEND_OPTION,
+    BACKGROUND_SUBTRACTION_OPTION,
     BASE_URL_OPTION,
     BUDGET_OPTION,
     DEMOS_FILE_HELP,
@@ -31,6 +32,7 @@ from modeground.cli_support import (
     SAMPLING_ROUNDS_OPTION,
     SPEC_OPTION,
     UNCERTAINTY_OPTION,
+    ImageOptions,
     finish_run_config,
     print_run,
     run_with_progress,
@@ -90,6 +92,7 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
                   keypoint_updates: Optional[int] = KEYPOINT_UPDATES_OPTION,
                   image_restarts: Optional[int] = IMAGE_RESTARTS_OPTION,
                   keypoint_components: Optional[int] = KEYPOINT_COMPONENTS_OPTION,
+                  background_subtraction: Optional[bool] = BACKGROUND_SUBTRACTION_OPTION,
                   epochs: Optional[int] = EPOCHS_OPTION, hypotheses: Optional[int] = HYPOTHESES_OPTION,
                   restarts: Optional[int] = RESTARTS_OPTION,
                   budget: Optional[int] = BUDGET_OPTION, sampling: str = SAMPLING_OPTION,
@@ -122,9 +125,9 @@ def run_robosuite(task: str = typer.Option(..., help="lift, can or square"), see
                                     demos_file=demos_file, spec=spec, workers=workers, demos=demos,
                                     executor=executor, address=address,
                                     budget=budget, sampling=sampling, sampling_rounds=sampling_rounds,
-                                    uncertainty=uncertainty, aim_on=aim_on, image_encoder=image_encoder,
-                                    keypoint_updates=keypoint_updates, image_restarts=image_restarts,
-                                    keypoint_components=keypoint_components)
+                                    uncertainty=uncertainty, aim_on=aim_on,
+                                    image=ImageOptions(image_encoder, keypoint_updates, image_restarts,
+                                                       keypoint_components, background_subtraction))
         results = run_with_progress(domain, config, out)
     print_run(results, out, ("mode_accuracy", "replay_success_fraction"), "mode_accuracy", "_accuracy")
 
