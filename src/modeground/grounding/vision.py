@@ -5,7 +5,9 @@ Inputs are standardised by the mean image and the spread of the training images,
 the state classifier standardises states: the table is the same in every image, so
 what is left is the end effector, which a freshly initialised encoder then sees at once
 (without it, a few hundred updates of a plain mode classification did not find the
-3-pixel marker; with it, they reach 0.99 on the 2D grid).
+3-pixel marker; with it, they reach 0.99 on the 2D grid). For a fixed camera over a still
+scene the encoder can read each pixel's change from that scene instead of its colour
+(``config.background``, :meth:`ImageModeClassifier.change_images`).
 
 The encoder ends in a spatial softmax (each feature map's expected image position, as
 robomimic's image encoders and Levine et al.'s visuomotor policies end), so that what
@@ -216,7 +218,7 @@ class ImageModeClassifier(nn.Module):
         about 1 wherever a moving object covers it, whatever the colour behind.
 
         Why: the plain standardised image shows the end effector by its contrast with what
-        is under it. On the 2D table that contrast varies fourfold between the modes'
+        is under it. On the 2D table that contrast differs 2.6 times between the modes'
         colours, so a marker half over a boundary pulls its keypoints toward the side of
         higher contrast, and their error in locating it doubles near polygon edges
         (docs/pixels.md)."""
@@ -234,9 +236,9 @@ class ImageModeClassifier(nn.Module):
         The colour image's standardisation is folded into the first (linear) convolution,
         ``conv((x - m) / s) = conv_{W/s}(x) - conv_{W/s}(m)``, which spares an elementwise
         pass over every image (a third of the training time, measured)."""
-        first = self.encoder[0]
         if self.config.background:
             return spatial_softmax(self.encoder(self.standardised(images)))
+        first = self.encoder[0]
         weight, groups = first.weight / self.input_scale, self.config.views
         offset = F.conv2d(self.input_mean.permute(2, 0, 1)[None], weight, stride=first.stride, groups=groups)
         x = _ImageConvolution.apply(images, weight, first.bias, first.stride[0], groups)
