@@ -72,7 +72,7 @@ def keypoint_blobs(keypoints: torch.Tensor, size: tuple[int, int], sigma: float)
 
 
 def reconstruction_target(model: ImageModeClassifier, images: torch.Tensor) -> torch.Tensor:
-    """``images: (B, H, W, C) uint8`` -> ``(B, C, 2h, 2w)`` at twice the encoder's map size
+    """``images: (B, H, W, C) uint8`` -> ``(B, C', 2h, 2w)`` at twice the encoder's map size
     (h, w), standardised as the encoder sees them (``model.standardised``) and averaged
     over the pixels of each target cell."""
     return F.avg_pool2d(model.standardised(images), model.config.patch // 2)
