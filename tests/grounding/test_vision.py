@@ -280,7 +280,7 @@ def test_change_images_show_what_moved_the_same_over_any_colour_and_are_not_ampl
     images = np.stack(images)
     model = ImageModeClassifier(ImageClassifierConfig((16, 16, 3), 3, hidden=(8,), background=True), seed=0)
     assert model.encoder[0].in_channels == 1  # one change per view, not three colours
-    model.set_normalization(images[:20], None, torch.as_tensor(images))
+    model.set_normalization(images[:20], None, [torch.as_tensor(images[:30]), torch.as_tensor(images[30:])])
     assert torch.equal(model.background, torch.as_tensor(scene).float())
     half = scene.copy()
     half[5, 3] = np.rint(0.5 * scene[5, 3] + 0.5 * mover)  # half covered, over blue

@@ -37,7 +37,7 @@ import shutil
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Callable, Literal, NamedTuple
+from typing import Callable, Iterator, Literal, NamedTuple
 
 import numpy as np
 import torch
@@ -278,9 +278,7 @@ class _EncodedTable:
     @classmethod
     @torch.no_grad()
     def of(cls, model: ImageModeClassifier, table: _FrameTable) -> _EncodedTable:
-        chunks = [torch.arange(i, min(i + IMAGE_CHUNK, len(table)), device=table.device)
-                  for i in range(0, len(table), IMAGE_CHUNK)]
-        return cls(torch.cat([model.features(table[rows][0]) for rows in chunks]), table.proprio)
+        return cls(torch.cat([model.features(images) for images in table.image_chunks()]), table.proprio)
 
     def __len__(self) -> int:
         return len(self.keypoints)
@@ -316,6 +314,11 @@ class _FrameTable:
 
     def __getitem__(self, rows: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return torch.from_numpy(self.read(rows.cpu().numpy())).to(self.device), self.proprio[rows.to(self.device)]
+
+    def image_chunks(self, size: int = IMAGE_CHUNK) -> Iterator[torch.Tensor]:
+        """Every image in order, ``(B, H, W, C) uint8`` at most ``size`` at a time."""
+        for start in range(0, self.count, size):
+            yield self[torch.arange(start, min(start + size, self.count), device=self.device)][0]
 
 
 def _over_spread(changes: np.ndarray, mask: np.ndarray, device: torch.device) -> torch.Tensor:
@@ -451,7 +454,7 @@ class Trainer:
                          if config.weights.dynamics > 0 else None)
         valid = data.states[data.mask]
         self.model.set_normalization(*self._normalization_sample(valid),
-                                     **({"table": self.data.distinct} if self.images else {}))
+                                     **({"chunks": self.data.distinct.image_chunks()} if self.images else {}))
         self.low, self.high = torch.from_numpy(valid.min(0)), torch.from_numpy(valid.max(0))  # the prior's box
         any_state = self.images and getattr(camera, "renders_any_state", False)  # a user's camera may not say
         self.prior_images = self._box_images(camera) if any_state else None

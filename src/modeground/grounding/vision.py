@@ -33,6 +33,7 @@ training calls on keypoints computed once.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -163,9 +164,8 @@ class ImageModeClassifier(nn.Module):
         self.register_buffer("keypoint_mean", torch.zeros(2 * channels))
         self.register_buffer("keypoint_scale", torch.ones(2 * channels))
         self.register_buffer("keypoint_basis", torch.zeros(2 * channels, config.components))
-        height, width, _ = config.image_shape
         self.register_buffer("background", torch.zeros(config.image_shape))
-        self.register_buffer("change_scale", torch.ones(height, width, views))
+        self.register_buffer("change_scale", torch.ones(*config.image_shape[:2], views))
 
     @property
     def device(self) -> torch.device:
@@ -175,15 +175,16 @@ class ImageModeClassifier(nn.Module):
         """The encoder's: every hypothesis's, with no dimension of hypotheses (kept whole when one is kept)."""
         return list(self.encoder.parameters())
 
-    def set_normalization(self, images: np.ndarray, proprio: np.ndarray | None = None, table=None) -> None:
+    def set_normalization(self, images: np.ndarray, proprio: np.ndarray | None = None,
+                          chunks: Iterable[torch.Tensor] | None = None) -> None:
         """Standardise inputs by the mean image of ``images: (M, H, W, C) uint8`` and their
         spread about it, and ``proprio: (M, P)`` by each column's mean and deviation. With
         ``config.background``, first fit the still scene: its background on ``images`` and
-        each pixel's largest change on every image of ``table`` (``table[rows] -> (images, _)``,
-        as training reads them; ``images`` where None)."""
+        each pixel's largest change on every training image, ``chunks`` of ``(B, H, W, C)
+        uint8`` (``images`` where None)."""
         if self.config.background:
             self.background.copy_(torch.as_tensor(images).float().median(0).values)
-            self.change_scale.copy_(self._largest_change(images if table is None else table))
+            self.change_scale.copy_(self._largest_change([torch.as_tensor(images)] if chunks is None else chunks))
             images = self.change_images(torch.as_tensor(images))
         images = torch.as_tensor(images).float()
         mean = images.mean(0)
@@ -194,15 +195,13 @@ class ImageModeClassifier(nn.Module):
             self.proprio_mean.copy_(proprio.mean(0))
             self.proprio_scale.copy_(proprio.std(0).clamp_min(1e-6))
 
-    def _largest_change(self, table, chunk: int = 2048) -> torch.Tensor:
-        """``(H, W, views)`` each pixel's largest change from the background over ``table``'s
-        images; where it is under a tenth of the view's median pixel's, that median (a pixel
-        nothing moved over in training, which should not be amplified)."""
+    def _largest_change(self, chunks: Iterable[torch.Tensor]) -> torch.Tensor:
+        """``(H, W, views)`` each pixel's largest change from the background over the images
+        of ``chunks``; where it is under a tenth of the view's median pixel's, that median (a
+        pixel nothing moved over in training, which should not be amplified)."""
         largest = torch.zeros_like(self.change_scale)
-        for start in range(0, len(table), chunk):
-            part = table[torch.arange(start, min(start + chunk, len(table)))]
-            part = part[0] if isinstance(part, tuple) else torch.as_tensor(part)
-            largest = torch.maximum(largest, self._change(part.to(largest.device)).amax(0))
+        for images in chunks:
+            largest = torch.maximum(largest, self._change(images.to(largest.device)).amax(0))
         typical = largest.flatten(0, 1).median(0).values.clamp_min(1.0)
         return torch.where(largest < 0.1 * typical, typical, largest)
 
